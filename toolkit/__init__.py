@@ -1,0 +1,35 @@
+"""scatterkit: coherence-dependent surface scatter of measured height maps.
+
+Implements the light-transport framework of Steinberg & Yan, "A Generic Framework for Physical
+Light Transport", ACM Trans. Graph. 40(4), 2021, for the surface patches that profilometers,
+AFMs and interferometers measure. Heavy optional libraries (pyvista, matplotlib, emcee) are
+imported only by the functions that need them.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .errors import ScatterkitError, ScatterkitValueError, ScatterkitWarning
+from .heightmap import HeightMap
+
+try:
+    __version__ = version("scatterkit")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0.0.0+unknown"
+
+__all__ = [
+    "HeightMap",
+    "ScatterkitError",
+    "ScatterkitValueError",
+    "ScatterkitWarning",
+    "__version__",
+    "read",
+]
+
+
+def read(path, **kwargs):  # noqa: ANN001, ANN201 - thin alias, documented in data_formats.read
+    """Read a height map; alias of :func:`scatterkit.data_formats.read`."""
+    from .data_formats import read as _read
+
+    return _read(path, **kwargs)

@@ -1,0 +1,456 @@
+"""Height maps of measured surfaces, and their pre-processing.
+
+A :class:`HeightMap` is the one domain object that every reader returns and every analysis
+consumes: heights in metres on a regular grid, with the pixel pitch along each axis and a record
+of where each unit came from. The pre-processing steps (form removal, filling of missing points,
+cropping, resampling, tapering) are plain functions that return a new map.
+
+Conventions
+-----------
+``heights_m[row, col]``: rows run along y, columns along x. The sample at ``[i, j]`` sits at
+``x = j * pitch_x_m``, ``y = i * pitch_y_m``. NaN marks a point that was not measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from .errors import ScatterkitValueError
+
+__all__ = [
+    "UNIT_SOURCES",
+    "HeightMap",
+    "crop",
+    "fill_missing",
+    "level",
+    "resample",
+    "taper",
+    "window_2d",
+]
+
+#: How a unit (height or pitch) was known.
+UNIT_SOURCES = ("file", "assumed", "user")
+UnitSource = Literal["file", "assumed", "user"]
+
+
+def _frozen_mapping(value: Mapping[str, Any] | None) -> Mapping[str, Any]:
+    return types.MappingProxyType(dict(value or {}))
+
+
+@dataclass(frozen=True, eq=False)
+class HeightMap:
+    """A measured (or synthetic) surface height map on a regular grid.
+
+    Parameters
+    ----------
+    heights_m : (rows, cols) ndarray of float
+        Heights in metres; NaN marks points not measured. Rows run along y, columns along x.
+        Stored as a read-only float64 array.
+    pitch_x_m, pitch_y_m : float
+        Sample spacing along x (between columns) and along y (between rows), in metres.
+        They may differ.
+    source : str, optional
+        File the map was read from.
+    format : str, optional
+        Name of the file format (e.g. ``"x3p"``).
+    instrument : str, optional
+        Instrument or software that wrote the file, as the file states it.
+    channel : str, optional
+        Name of the data channel that was read (for multi-channel files).
+    z_unit_source, pitch_source : {"file", "assumed", "user"}
+        How the height unit and the pitch were known: stated in the file, assumed by a reader
+        from the format's specification, or given by the user.
+    metadata : mapping, optional
+        Further metadata as the file gave it (read-only).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> hm = HeightMap(np.zeros((4, 8)), 1e-6, 2e-6)
+    >>> hm.shape, hm.size_m
+    ((4, 8), (8e-06, 8e-06))
+    """
+
+    heights_m: np.ndarray
+    pitch_x_m: float
+    pitch_y_m: float
+    source: str | None = None
+    format: str | None = None
+    instrument: str | None = None
+    channel: str | None = None
+    z_unit_source: UnitSource = "user"
+    pitch_source: UnitSource = "user"
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        h = np.asarray(self.heights_m)
+        if np.iscomplexobj(h):
+            raise ScatterkitValueError("heights_m must be real; got a complex array")
+        if h.ndim == 1:
+            h = h[np.newaxis, :]
+        if h.ndim != 2:
+            raise ScatterkitValueError(
+                f"heights_m must be a 2-D array (rows, cols); got shape {h.shape}"
+            )
+        if h.size == 0:
+            raise ScatterkitValueError(f"heights_m is empty (shape {h.shape})")
+        h = np.array(h, dtype=np.float64, copy=True)
+        h[~np.isfinite(h)] = np.nan
+        h.setflags(write=False)
+        object.__setattr__(self, "heights_m", h)
+        for name in ("pitch_x_m", "pitch_y_m"):
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ScatterkitValueError(f"{name} must be a number, got {value!r}") from None
+            if not (np.isfinite(value) and value > 0):
+                raise ScatterkitValueError(f"{name} must be positive and finite, got {value!r} m")
+            object.__setattr__(self, name, value)
+        for name in ("z_unit_source", "pitch_source"):
+            if getattr(self, name) not in UNIT_SOURCES:
+                raise ScatterkitValueError(
+                    f"{name} must be one of {UNIT_SOURCES}, got {getattr(self, name)!r}"
+                )
+        object.__setattr__(self, "metadata", _frozen_mapping(self.metadata))
+
+    # -- derived quantities -------------------------------------------------------------
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(rows, cols)``."""
+        return self.heights_m.shape  # type: ignore[return-value]
+
+    @property
+    def pitch_m(self) -> tuple[float, float]:
+        """``(pitch_x_m, pitch_y_m)`` in metres."""
+        return (self.pitch_x_m, self.pitch_y_m)
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """Physical size ``(cols * pitch_x_m, rows * pitch_y_m)`` in metres."""
+        rows, cols = self.shape
+        return (cols * self.pitch_x_m, rows * self.pitch_y_m)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Boolean mask, True where a height was measured."""
+        return np.isfinite(self.heights_m)
+
+    @property
+    def missing_points(self) -> int:
+        """Number of points not measured (NaN)."""
+        return int(self.heights_m.size - np.count_nonzero(self.valid))
+
+    @property
+    def is_profile(self) -> bool:
+        """True for a single line profile (one row)."""
+        return self.shape[0] == 1
+
+    @property
+    def x_m(self) -> np.ndarray:
+        """Column positions in metres, shape (cols,)."""
+        return np.arange(self.shape[1]) * self.pitch_x_m
+
+    @property
+    def y_m(self) -> np.ndarray:
+        """Row positions in metres, shape (rows,)."""
+        return np.arange(self.shape[0]) * self.pitch_y_m
+
+    def replace(self, **changes: Any) -> HeightMap:
+        """Return a copy with some fields replaced (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_heights(self, heights_m: np.ndarray, **changes: Any) -> HeightMap:
+        """Return a copy with new heights (same pitch and metadata unless changed)."""
+        return dataclasses.replace(self, heights_m=heights_m, **changes)
+
+    def __repr__(self) -> str:
+        rows, cols = self.shape
+        return (
+            f"HeightMap({rows}x{cols}, pitch=({self.pitch_x_m:.4g}, {self.pitch_y_m:.4g}) m, "
+            f"missing={self.missing_points}, format={self.format!r})"
+        )
+
+
+def _require_valid(hm: HeightMap) -> np.ndarray:
+    valid = hm.valid
+    if not valid.any():
+        raise ScatterkitValueError(
+            "the height map has no measured points (all NaN); check the channel or the mask"
+        )
+    return valid
+
+
+# -- form removal -----------------------------------------------------------------------------
+def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
+    terms = [x**i * y ** (d - i) for d in range(degree + 1) for i in range(d + 1)]
+    return np.stack(terms, axis=-1)
+
+
+def level(
+    hm: HeightMap,
+    *,
+    degree: int = 1,
+    weights: np.ndarray | None = None,
+) -> HeightMap:
+    """Remove the least-squares polynomial form (a plane by default).
+
+    Parameters
+    ----------
+    hm : HeightMap
+        Map to level; missing points are ignored in the fit and stay missing.
+    degree : int, optional
+        Total degree of the polynomial in x and y: 0 removes the mean, 1 (default) a plane,
+        2 a quadric, and so on up to 6.
+    weights : (rows, cols) ndarray, optional
+        Non-negative fit weights (e.g. the squared window of the BRDF engine). Default uniform.
+
+    Returns
+    -------
+    HeightMap
+        The map with the fitted form subtracted; the fitted surface has zero weighted mean
+        residual and, for ``degree >= 1``, zero weighted mean slope.
+
+    Notes
+    -----
+    Minimises :math:`\\sum_{mn} w_{mn}\\,(h_{mn} - p(x_n, y_m))^2`. Coordinates are centred and
+    scaled to [-1, 1] before the fit so that high degrees stay well conditioned.
+    """
+    if not (0 <= int(degree) <= 6):
+        raise ScatterkitValueError(f"degree must be an integer in 0..6, got {degree!r}")
+    degree = int(degree)
+    valid = _require_valid(hm)
+    rows, cols = hm.shape
+    x = np.linspace(-1.0, 1.0, cols) if cols > 1 else np.zeros(1)
+    y = np.linspace(-1.0, 1.0, rows) if rows > 1 else np.zeros(1)
+    xx, yy = np.meshgrid(x, y)
+    if rows == 1:  # a profile: a polynomial in x only
+        basis = np.stack([xx**d for d in range(degree + 1)], axis=-1)
+    else:
+        basis = _poly_terms(xx, yy, degree)
+    w = np.ones(hm.shape) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != hm.shape:
+        raise ScatterkitValueError(f"weights must have shape {hm.shape}, got {w.shape}")
+    if np.any(w < 0) or not np.all(np.isfinite(w)):
+        raise ScatterkitValueError("weights must be finite and non-negative")
+    use = valid & (w > 0)
+    n_terms = basis.shape[-1]
+    if np.count_nonzero(use) < n_terms:
+        raise ScatterkitValueError(
+            f"a degree-{degree} fit needs at least {n_terms} weighted valid points, "
+            f"the map has {np.count_nonzero(use)}"
+        )
+    sw = np.sqrt(w[use])
+    a = basis[use] * sw[:, None]
+    b = hm.heights_m[use] * sw
+    coef, *_ = np.linalg.lstsq(a, b, rcond=None)
+    form = basis @ coef
+    return hm.with_heights(hm.heights_m - form)
+
+
+# -- missing points ---------------------------------------------------------------------------
+def fill_missing(hm: HeightMap, *, method: Literal["biharmonic", "nearest", "mean"] = "biharmonic"
+                 ) -> HeightMap:
+    """Fill points that were not measured.
+
+    Parameters
+    ----------
+    hm : HeightMap
+        Map with NaN at missing points.
+    method : {"biharmonic", "nearest", "mean"}
+        ``"biharmonic"`` (default) solves the biharmonic equation over the holes
+        (scikit-image's ``inpaint_biharmonic``): smooth, continuous in value and slope.
+        ``"nearest"`` copies the nearest measured height; ``"mean"`` uses the mean height.
+
+    Returns
+    -------
+    HeightMap
+        A map without NaN. ``metadata["filled_points"]`` records how many points were filled.
+    """
+    valid = _require_valid(hm)
+    missing = ~valid
+    n_missing = int(missing.sum())
+    if n_missing == 0:
+        return hm
+    h = hm.heights_m.copy()
+    if method == "mean":
+        h[missing] = np.mean(h[valid])
+    elif method == "nearest":
+        from scipy import ndimage
+
+        _, (ii, jj) = ndimage.distance_transform_edt(missing, return_indices=True)
+        h = h[ii, jj]
+    elif method == "biharmonic":
+        from skimage.restoration import inpaint_biharmonic
+
+        offset = float(np.mean(h[valid]))
+        scale = float(np.std(h[valid])) or 1.0
+        work = np.where(valid, (h - offset) / scale, 0.0)
+        filled = inpaint_biharmonic(work, missing)
+        h = filled * scale + offset
+    else:
+        raise ScatterkitValueError(
+            f"unknown fill method {method!r}; expected 'biharmonic', 'nearest' or 'mean'"
+        )
+    meta = dict(hm.metadata)
+    meta["filled_points"] = meta.get("filled_points", 0) + n_missing
+    return hm.with_heights(h, metadata=meta)
+
+
+# -- crop, resample ---------------------------------------------------------------------------
+def crop(
+    hm: HeightMap,
+    *,
+    rows: tuple[int, int] | None = None,
+    cols: tuple[int, int] | None = None,
+    drop_missing_border: bool = False,
+) -> HeightMap:
+    """Crop to a window of rows and columns (half-open pixel ranges, like slicing).
+
+    Parameters
+    ----------
+    hm : HeightMap
+        Map to crop.
+    rows, cols : (start, stop), optional
+        Pixel ranges to keep; ``None`` keeps the full range.
+    drop_missing_border : bool
+        If True, first trim rows and columns at the borders that contain no measured point.
+
+    Returns
+    -------
+    HeightMap
+        The cropped map (same pitch).
+    """
+    h = hm.heights_m
+    r0, r1 = (0, h.shape[0])
+    c0, c1 = (0, h.shape[1])
+    if drop_missing_border:
+        valid = _require_valid(hm)
+        rr = np.flatnonzero(valid.any(axis=1))
+        cc = np.flatnonzero(valid.any(axis=0))
+        r0, r1, c0, c1 = rr[0], rr[-1] + 1, cc[0], cc[-1] + 1
+    if rows is not None:
+        r0, r1 = r0 + int(rows[0]), min(r1, r0 + int(rows[1]))
+    if cols is not None:
+        c0, c1 = c0 + int(cols[0]), min(c1, c0 + int(cols[1]))
+    if not (0 <= r0 < r1 <= h.shape[0] and 0 <= c0 < c1 <= h.shape[1]):
+        raise ScatterkitValueError(
+            f"crop window rows {rows}, cols {cols} is empty or outside the map of shape {h.shape}"
+        )
+    return hm.with_heights(h[r0:r1, c0:c1])
+
+
+def resample(
+    hm: HeightMap,
+    *,
+    pitch_x_m: float,
+    pitch_y_m: float | None = None,
+    order: int = 3,
+) -> HeightMap:
+    """Resample to a new pitch, anti-aliased when coarsening.
+
+    Parameters
+    ----------
+    hm : HeightMap
+        Map without missing points (fill them first).
+    pitch_x_m, pitch_y_m : float
+        New pitch in metres (``pitch_y_m`` defaults to ``pitch_x_m``).
+    order : int
+        Spline order of the interpolation (0-5, default cubic).
+
+    Returns
+    -------
+    HeightMap
+        The map on the new grid, covering the same extent. When the pitch grows, the heights
+        are first low-pass filtered (Gaussian, sigma = (factor - 1) / 2 pixels, as
+        scikit-image's ``resize``) so that detail finer than the new Nyquist limit does not alias.
+    """
+    from skimage.transform import resize
+
+    if hm.missing_points:
+        raise ScatterkitValueError(
+            f"resample needs a map without missing points ({hm.missing_points} missing); "
+            "fill them first (fill_missing) or crop them away"
+        )
+    pitch_y_m = pitch_x_m if pitch_y_m is None else pitch_y_m
+    if not (pitch_x_m > 0 and pitch_y_m > 0):
+        raise ScatterkitValueError("the new pitch must be positive")
+    rows, cols = hm.shape
+    new_cols = max(1, round(cols * hm.pitch_x_m / pitch_x_m))
+    new_rows = max(1, round(rows * hm.pitch_y_m / pitch_y_m)) if rows > 1 else 1
+    if new_rows * new_cols > 2**28:
+        raise ScatterkitValueError(
+            f"resampling to {new_rows}x{new_cols} points exceeds the 2**28-point limit"
+        )
+    coarsening = (hm.pitch_x_m < pitch_x_m) or (hm.pitch_y_m < pitch_y_m)
+    out = resize(
+        hm.heights_m,
+        (new_rows, new_cols),
+        order=order,
+        mode="reflect",
+        anti_aliasing=coarsening,
+        preserve_range=True,
+    )
+    return hm.replace(
+        heights_m=out,
+        pitch_x_m=cols * hm.pitch_x_m / new_cols,
+        pitch_y_m=(rows * hm.pitch_y_m / new_rows) if rows > 1 else pitch_y_m,
+    )
+
+
+# -- windows ----------------------------------------------------------------------------------
+def _window_1d(n: int, kind: str, alpha: float) -> np.ndarray:
+    from scipy.signal import windows
+
+    if n == 1:
+        return np.ones(1)
+    kind = kind.lower().replace("_", "-")
+    if kind in ("rect", "rectangular", "boxcar", "none"):
+        return np.ones(n)
+    if kind == "hann":
+        return windows.hann(n, sym=True)
+    if kind == "tukey":
+        return windows.tukey(n, alpha=alpha, sym=True)
+    if kind in ("blackman-harris", "blackmanharris"):
+        return windows.blackmanharris(n, sym=True)
+    raise ScatterkitValueError(
+        f"unknown window {kind!r}; expected 'hann', 'tukey', 'blackman-harris' or 'rectangular'"
+    )
+
+
+def window_2d(shape: tuple[int, int], kind: str = "hann", *, alpha: float = 0.25) -> np.ndarray:
+    """Separable 2-D taper window.
+
+    Parameters
+    ----------
+    shape : (rows, cols)
+        Window shape.
+    kind : {"hann", "tukey", "blackman-harris", "rectangular"}
+        Window family; ``alpha`` is the Tukey taper fraction (0 = rectangular, 1 = Hann).
+
+    Returns
+    -------
+    (rows, cols) ndarray of float
+        Outer product of the 1-D windows, values in [0, 1].
+    """
+    if not 0.0 <= alpha <= 1.0:
+        raise ScatterkitValueError(f"Tukey alpha must lie in [0, 1], got {alpha}")
+    rows, cols = shape
+    if rows < 1 or cols < 1:
+        raise ScatterkitValueError(f"window shape must be positive, got {shape}")
+    return np.outer(_window_1d(rows, kind, alpha), _window_1d(cols, kind, alpha))
+
+
+def taper(hm: HeightMap, kind: str = "tukey", *, alpha: float = 0.25) -> HeightMap:
+    """Multiply the (levelled) heights by a taper window, e.g. before a PSD.
+
+    Missing points stay missing. The BRDF engine does not taper heights: it windows the
+    reflected field instead (:func:`window_2d`).
+    """
+    return hm.with_heights(hm.heights_m * window_2d(hm.shape, kind, alpha=alpha))
