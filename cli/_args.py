@@ -38,7 +38,7 @@ def add_read_options(parser: argparse.ArgumentParser) -> None:
                         help="channel of a multi-channel file (default: the height channel)")
 
 
-def read_surface(args: argparse.Namespace, path: str):  # noqa: ANN201
+def read_surface(args: argparse.Namespace, path: str):
     """Read ``path`` with the common read options of ``args``."""
     from scatterkit.data_formats import read
 
@@ -47,3 +47,49 @@ def read_surface(args: argparse.Namespace, path: str):  # noqa: ANN201
         channel = int(channel)
     return read(path, pitch=args.pitch, z_unit=args.z_unit, channel=channel,
                 xy_unit=args.xy_unit)
+
+
+def _crop_spec(text: str) -> tuple[tuple[int, int], tuple[int, int]]:
+    """argparse type: ``R0:R1,C0:C1`` pixel ranges (half-open)."""
+    try:
+        rows, cols = text.split(",")
+        r0, r1 = (int(v) for v in rows.split(":"))
+        c0, c1 = (int(v) for v in cols.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"crop must read R0:R1,C0:C1 (pixel ranges), got {text!r}"
+        ) from None
+    return (r0, r1), (c0, c1)
+
+
+def add_preprocess_options(parser: argparse.ArgumentParser) -> None:
+    """Pre-processing options, each a library function of :mod:`scatterkit.heightmap`."""
+    group = parser.add_argument_group("pre-processing (applied in this order)")
+    group.add_argument("--crop", type=_crop_spec, metavar="R0:R1,C0:C1",
+                       help="keep these pixel rows and columns (half-open ranges)")
+    group.add_argument("--fill", choices=("biharmonic", "nearest", "mean"),
+                       help="fill missing points")
+    group.add_argument("--level", type=int, metavar="DEGREE",
+                       help="remove the least-squares polynomial form of this degree "
+                            "(1 = plane)")
+    group.add_argument("--resample", type=length_pair, metavar="DX[,DY]",
+                       help="resample to this pitch (anti-aliased)")
+    group.add_argument("--taper", choices=("tukey", "hann", "blackman-harris"),
+                       help="multiply the heights by a taper window")
+
+
+def preprocess(args: argparse.Namespace, hm):
+    """Apply the pre-processing options of ``args`` to a HeightMap."""
+    from scatterkit import heightmap as H
+
+    if getattr(args, "crop", None) is not None:
+        hm = H.crop(hm, rows=args.crop[0], cols=args.crop[1])
+    if getattr(args, "fill", None):
+        hm = H.fill_missing(hm, method=args.fill)
+    if getattr(args, "level", None) is not None:
+        hm = H.level(hm, degree=args.level)
+    if getattr(args, "resample", None) is not None:
+        hm = H.resample(hm, pitch_x_m=args.resample[0], pitch_y_m=args.resample[1])
+    if getattr(args, "taper", None):
+        hm = H.taper(hm, args.taper)
+    return hm

@@ -34,13 +34,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="scatterkit", description="Surface-scatter analysis of height maps.")
     parser.add_argument("--version", action="version", version=f"scatterkit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name, module_name in COMMANDS.items():
+    for module_name in COMMANDS.values():
         module = importlib.import_module(f"scatterkit.cli.{module_name}")
         module.add_parser(sub)
     return parser
 
 
-def _format_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+def _format_warning(message, category, filename, lineno, file=None, line=None):
     return f"scatterkit: warning: {message}\n"
 
 

@@ -1,0 +1,136 @@
+"""Tests of the TIFF reader and writer (scatterkit.data_formats.tiff)."""
+
+import numpy as np
+import pytest
+import tifffile
+
+from scatterkit.data_formats import (
+    CorruptFileError,
+    FormatError,
+    MissingUnitError,
+    UnsupportedDataError,
+    read,
+    write,
+)
+from scatterkit.heightmap import HeightMap
+
+
+@pytest.fixture
+def surface():
+    rng = np.random.default_rng(1)
+    h = rng.normal(scale=5e-9, size=(24, 40))
+    h[3, 7] = np.nan
+    return HeightMap(h, 0.25e-6, 0.5e-6)
+
+
+def test_float32_round_trip_keeps_pitch_nan_and_heights(tmp_path, surface):
+    path = write(surface, tmp_path / "s.tif")
+    back = read(path)
+    assert back.shape == surface.shape
+    assert back.pitch_m == pytest.approx(surface.pitch_m, rel=1e-12)
+    assert np.array_equal(np.isnan(back.heights_m), np.isnan(surface.heights_m))
+    ok = np.isfinite(surface.heights_m)
+    # float32 keeps 24 bits: relative error 2**-24 of each height
+    assert np.allclose(back.heights_m[ok], surface.heights_m[ok], rtol=2**-23, atol=0)
+    assert back.z_unit_source == "file" and back.pitch_source == "file"
+
+
+def test_float64_round_trip_is_exact(tmp_path, surface):
+    back = read(write(surface, tmp_path / "s.tiff", dtype="float64"))
+    assert np.array_equal(back.heights_m, surface.heights_m, equal_nan=True)
+
+
+def test_ome_tiff_pitch_and_its_unit_are_read(tmp_path):
+    data = np.arange(12, dtype=np.float32).reshape(3, 4)
+    path = tmp_path / "ome.ome.tif"
+    tifffile.imwrite(path, data, ome=True,
+                     metadata={"PhysicalSizeX": 0.2, "PhysicalSizeXUnit": "µm",
+                               "PhysicalSizeY": 300.0, "PhysicalSizeYUnit": "nm"})
+    hm = read(path, z_unit="nm")
+    assert hm.pitch_m == pytest.approx((0.2e-6, 0.3e-6))
+    assert hm.heights_m[2, 3] == pytest.approx(11e-9)
+    assert hm.z_unit_source == "user" and hm.pitch_source == "file"
+
+
+def test_imagej_calibration_gives_pitch_and_height_unit(tmp_path):
+    data = np.arange(6, dtype=np.uint16).reshape(2, 3)
+    path = tmp_path / "ij.tif"
+    tifffile.imwrite(path, data, imagej=True, resolution=(1 / 0.5, 1 / 0.5),
+                     metadata={"unit": "um", "cf": 0, "c0": 10.0, "c1": 2.0, "vunit": "nm"})
+    hm = read(path)
+    assert hm.pitch_m == pytest.approx((0.5e-6, 0.5e-6))
+    # ImageJ straight-line calibration: value = c0 + c1 * raw, in vunit
+    assert hm.heights_m[1, 2] == pytest.approx((10.0 + 2.0 * 5) * 1e-9)
+    assert hm.z_unit_source == "file"
+
+
+def test_geotiff_pixel_scale_is_a_pitch_in_metres(tmp_path):
+    data = np.ones((5, 5), dtype=np.float32)
+    path = tmp_path / "geo.tif"
+    tifffile.imwrite(path, data, extratags=[(33550, "d", 3, (2e-6, 3e-6, 0.0), True)])
+    hm = read(path, z_unit="um")
+    assert hm.pitch_m == pytest.approx((2e-6, 3e-6))
+
+
+def test_resolution_tags_in_centimetres_give_the_pitch(tmp_path):
+    path = tmp_path / "res.tif"
+    tifffile.imwrite(path, np.zeros((4, 4), np.float32), resolution=(1e4, 2e4),
+                     resolutionunit="CENTIMETER")
+    hm = read(path, z_unit="m")
+    assert hm.pitch_m == pytest.approx((1e-6, 0.5e-6))
+
+
+def test_height_unit_is_never_guessed(tmp_path):
+    path = tmp_path / "plain.tif"
+    tifffile.imwrite(path, np.zeros((4, 4), np.float32), resolution=(1e4, 1e4),
+                     resolutionunit="CENTIMETER")
+    with pytest.raises(MissingUnitError, match="z_unit"):
+        read(path)
+
+
+def test_missing_pitch_asks_for_it_and_the_user_pitch_wins(tmp_path):
+    path = tmp_path / "nopitch.tif"
+    tifffile.imwrite(path, np.zeros((4, 4), np.int16))
+    with pytest.raises(MissingUnitError, match="pitch"):
+        read(path, z_unit="nm")
+    hm = read(path, z_unit="nm", pitch=(1e-6, 2e-6))
+    assert hm.pitch_m == (1e-6, 2e-6) and hm.pitch_source == "user"
+
+
+def test_user_pitch_that_contradicts_the_file_warns(tmp_path, surface):
+    path = write(surface, tmp_path / "s.tif")
+    with pytest.warns(UserWarning, match="pitch"):
+        hm = read(path, pitch="1um")
+    assert hm.pitch_m == pytest.approx((1e-6, 1e-6))
+
+
+@pytest.mark.parametrize(
+    ("data", "kwargs"),
+    [
+        (np.zeros((4, 4, 3), np.uint8), {"photometric": "rgb"}),
+        (np.zeros((4, 4), np.complex64), {}),
+    ],
+)
+def test_colour_and_complex_tiffs_are_refused(tmp_path, data, kwargs):
+    path = tmp_path / "bad.tif"
+    tifffile.imwrite(path, data, **kwargs)
+    with pytest.raises(UnsupportedDataError):
+        read(path, z_unit="nm", pitch="1um")
+
+
+def test_truncated_tiff_is_a_format_error(tmp_path, surface):
+    path = write(surface, tmp_path / "s.tif")
+    raw = path.read_bytes()
+    for n in (4, 16, len(raw) // 2):
+        cut = tmp_path / f"cut{n}.tif"
+        cut.write_bytes(raw[:n])
+        with pytest.raises(FormatError) as info:
+            read(cut)
+        assert str(cut) in str(info.value)
+
+
+def test_zero_size_file_is_corrupt(tmp_path):
+    path = tmp_path / "empty.tif"
+    path.write_bytes(b"")
+    with pytest.raises(CorruptFileError, match="empty"):
+        read(path)
