@@ -28,7 +28,7 @@ __all__ = [
 ]
 
 
-def read(path, **kwargs):  # noqa: ANN001, ANN201 - thin alias, documented in data_formats.read
+def read(path, **kwargs):
     """Read a height map; alias of :func:`scatterkit.data_formats.read`."""
     from .data_formats import read as _read
 

@@ -8,11 +8,11 @@ from :class:`ValueError`, so generic code that catches ``ValueError`` keeps work
 from __future__ import annotations
 
 __all__ = [
+    "SamplingWarning",
+    "ScatterkitDeprecationWarning",
     "ScatterkitError",
     "ScatterkitValueError",
     "ScatterkitWarning",
-    "ScatterkitDeprecationWarning",
-    "SamplingWarning",
 ]
 
 
