@@ -15,6 +15,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import struct
+import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from os import PathLike
@@ -296,8 +299,9 @@ def read(
         raise
     except MemoryError:
         raise SizeLimitError(p, "not enough memory to read the file") from None
-    except (OSError, EOFError) as exc:
-        raise CorruptFileError(p, f"cannot read the file: {exc}") from None
+    except (OSError, EOFError, zlib.error, struct.error, zipfile.BadZipFile) as exc:
+        # low-level decoding failures of damaged files that a reader did not name itself
+        raise CorruptFileError(p, f"cannot decode the file: {exc}") from None
 
 
 def write(hm: HeightMap, path: str | PathLike[str], *, format: str | None = None,

@@ -10,6 +10,7 @@ before any data is read, and object arrays are refused (they would need pickle).
 from __future__ import annotations
 
 import zipfile
+import zlib
 from pathlib import Path
 from typing import BinaryIO
 
@@ -91,7 +92,7 @@ def _read_npz(path: Path, opts: ReadOptions) -> HeightMap:
                 if p.size != 2:
                     raise CorruptFileError(path, f"pitch_m must hold 1 or 2 values, has {p.size}")
                 pitch = (float(p[0]), float(p[1]))
-        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError) as exc:
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error) as exc:
             raise CorruptFileError(path, f"damaged .npz member: {exc}") from None
     if z_file is None and pitch is not None:
         pass  # a pitch in metres alone does not say the height unit

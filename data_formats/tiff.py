@@ -22,7 +22,7 @@ from scatterkit.heightmap import HeightMap
 from scatterkit.units import LENGTH_UNITS_M
 
 from ._common import ReadOptions, check_points, finalize, parse_xml
-from .errors import CorruptFileError, UnsupportedDataError
+from .errors import CorruptFileError, FormatError, UnsupportedDataError
 
 __all__ = ["read", "write"]
 
@@ -143,11 +143,26 @@ def _pitch_from_resolution(page: Any) -> tuple[float, float] | None:
 
 def read(path: Path, opts: ReadOptions) -> HeightMap:
     """Read a single-channel TIFF height map; see the module docstring for the metadata."""
+    import struct
+
+    import tifffile
+
+    try:
+        return _read(path, opts)
+    except FormatError:
+        raise
+    except (tifffile.TiffFileError, ValueError, KeyError, IndexError, TypeError,
+            struct.error, UnicodeDecodeError) as exc:
+        # tifffile reports damaged tags and descriptions with these
+        raise CorruptFileError(path, f"damaged TIFF structure ({exc})") from None
+
+
+def _read(path: Path, opts: ReadOptions) -> HeightMap:
     import tifffile
 
     try:
         tif = tifffile.TiffFile(path)
-    except (tifffile.TiffFileError, ValueError, struct_error()) as exc:
+    except (tifffile.TiffFileError, ValueError) as exc:
         raise CorruptFileError(path, f"not a readable TIFF file ({exc})") from None
     with tif:
         if not tif.pages:
@@ -223,12 +238,6 @@ def read(path: Path, opts: ReadOptions) -> HeightMap:
     if offset_m and hm.z_unit_source == "file":
         hm = hm.with_heights(hm.heights_m + offset_m)
     return hm
-
-
-def struct_error() -> type[Exception]:
-    import struct
-
-    return struct.error
 
 
 def write(hm: HeightMap, path: Path, *, dtype: str = "float32") -> None:
