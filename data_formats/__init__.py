@@ -189,12 +189,10 @@ def detect_format(path: str | PathLike[str]) -> str:
     elif len(by_magic) == 1:
         name = by_magic[0]
     elif by_magic and by_magic[0] in ("x3p", "npz"):  # zip: look for main.xml
-        import zipfile
-
         try:
             with zipfile.ZipFile(p) as zf:
                 names = zf.namelist()
-        except zipfile.BadZipFile:
+        except (zipfile.BadZipFile, NotImplementedError, struct.error, ValueError, OSError):
             raise CorruptFileError(p, "file starts like a zip archive but is not one") from None
         name = "x3p" if any(n.rsplit("/", 1)[-1] == "main.xml" for n in names) else "npz"
     else:
@@ -299,7 +297,8 @@ def read(
         raise
     except MemoryError:
         raise SizeLimitError(p, "not enough memory to read the file") from None
-    except (OSError, EOFError, zlib.error, struct.error, zipfile.BadZipFile) as exc:
+    except (OSError, EOFError, zlib.error, struct.error, zipfile.BadZipFile,
+            NotImplementedError) as exc:
         # low-level decoding failures of damaged files that a reader did not name itself
         raise CorruptFileError(p, f"cannot decode the file: {exc}") from None
 

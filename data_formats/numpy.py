@@ -9,6 +9,7 @@ before any data is read, and object arrays are refused (they would need pickle).
 
 from __future__ import annotations
 
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -33,7 +34,7 @@ def _read_array(f: BinaryIO, path: Path, member: str = "") -> np.ndarray:
             shape, fortran, dtype = fmt.read_array_header_1_0(f)
         else:
             shape, fortran, dtype = fmt.read_array_header_2_0(f)
-    except (ValueError, OSError, SyntaxError) as exc:
+    except (ValueError, OSError, SyntaxError, TypeError, tokenize.TokenError) as exc:
         raise CorruptFileError(path, f"bad NumPy array header{where}: {exc}") from None
     if dtype.hasobject:
         raise UnsupportedDataError(path, f"object array{where} refused: it would need pickle")

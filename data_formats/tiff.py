@@ -228,7 +228,8 @@ def _read(path: Path, opts: ReadOptions) -> HeightMap:
             meta["pages"] = pages_note
         software = page.tags.get("Software")
         instrument = str(software.value) if software is not None else None
-    data = raw.astype(np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):
+        data = raw.astype(np.float64)
     if dtype.kind == "f":
         data[~np.isfinite(data)] = np.nan
     hm = finalize(

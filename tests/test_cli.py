@@ -14,10 +14,14 @@ from scatterkit.heightmap import HeightMap
 
 @pytest.fixture
 def tilted_sine(tmp_path):
-    """A sinusoid of amplitude 20 nm on a tilted plane, one missing point, anisotropic pitch."""
+    """A cosine of amplitude 20 nm on a tilted plane, one missing point, anisotropic pitch.
+
+    The cosine is even about the centre column and spans whole periods, so it is orthogonal to
+    the plane that levelling removes: after levelling only the cosine is left.
+    """
     rows, cols, dx, dy = 64, 128, 0.25e-6, 0.5e-6
-    y, x = np.mgrid[0:rows, 0:cols]
-    h = 20e-9 * np.sin(2 * np.pi * x / 16) + 1e-3 * x * dx + 2e-7
+    _y, x = np.mgrid[0:rows, 0:cols]
+    h = 20e-9 * np.cos(2 * np.pi * (x - 63.5) / 16) + 1e-3 * x * dx + 2e-7
     h[10, 10] = np.nan
     path = tmp_path / "s.npz"
     write(HeightMap(h, dx, dy), path)
@@ -34,16 +38,22 @@ def test_info_json_has_the_documented_keys_and_si_values(tilted_sine, capsys):
     assert set(report["height_m"]) == {"mean", "std", "min", "max"}
     iso = report["iso25178"]
     assert {"Sa", "Sq", "Ssk", "Sku", "Sp", "Sv", "Sz"} <= set(iso)
-    # after plane removal only the sinusoid remains: Sq = A / sqrt(2), Sa = 2 A / pi
-    assert iso["Sq"] == pytest.approx(20e-9 / np.sqrt(2), rel=2e-3)
-    assert iso["Sa"] == pytest.approx(2 * 20e-9 / np.pi, rel=2e-3)
-    assert iso["Sz"] == pytest.approx(40e-9, rel=2e-3)
+    # after plane removal only the cosine remains: Sq = A / sqrt(2) (exact for whole periods);
+    # Sa = A * mean|cos| over the 16 sample phases (2 A / pi in the continuum); Sz = 2 A cos(pi/16)
+    phases = 2 * np.pi * (np.arange(16) + 0.5) / 16
+    assert iso["Sq"] == pytest.approx(20e-9 / np.sqrt(2), rel=1e-3)
+    assert iso["Sa"] == pytest.approx(20e-9 * np.mean(np.abs(np.cos(phases))), rel=1e-3)
+    assert iso["Sz"] == pytest.approx(2 * 20e-9 * np.cos(np.pi / 16), rel=1e-3)
 
 
 def test_info_without_level_sees_the_tilt(tilted_sine, capsys):
     main(["info", str(tilted_sine), "--json", "--no-level"])
     iso = json.loads(capsys.readouterr().out)["iso25178"]
-    assert iso["Sq"] > 1e-8 * 3  # the 32 um * 1e-3 tilt dominates
+    # cosine and ramp are orthogonal: Sq^2 = A^2 / 2 + (ramp range)^2 / 12, with a ramp of
+    # 1e-3 * 127 * 0.25 um over the map; only the mean is removed
+    ramp = 1e-3 * 127 * 0.25e-6
+    expect = np.sqrt((20e-9) ** 2 / 2 + ramp**2 * (128 + 1) / (12 * (128 - 1)))
+    assert iso["Sq"] == pytest.approx(expect, rel=2e-3)
 
 
 def test_info_text_report_states_where_units_came_from(tilted_sine, capsys):

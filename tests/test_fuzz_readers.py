@@ -6,6 +6,10 @@ FormatError: never another exception, never a hang.
 
 from __future__ import annotations
 
+import functools
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -18,8 +22,10 @@ _SETTINGS = settings(max_examples=120, deadline=2000,
                      suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
-def _seed_files(tmp_path_factory):
-    d = tmp_path_factory.mktemp("seeds")
+@functools.lru_cache(maxsize=1)
+def _seeds() -> dict[str, bytes]:
+    """Valid files of each kind, written once (as bytes, so failures print compactly)."""
+    d = Path(tempfile.mkdtemp(prefix="scatterkit-fuzz-"))
     h = np.random.default_rng(0).normal(size=(12, 17)) * 1e-8
     h[2, 3] = np.nan
     hm = HeightMap(h, 1e-6, 2e-6)
@@ -32,11 +38,6 @@ def _seed_files(tmp_path_factory):
     lines = "\n".join(f"{j} {i} {h[i, j]}" for i in range(12) for j in range(17))
     files["xyz"] = ("x [um] y [um] z [m]\n" + lines).encode()
     return files
-
-
-@pytest.fixture(scope="module")
-def seeds(tmp_path_factory):
-    return _seed_files(tmp_path_factory)
 
 
 _SUFFIX = {"tiff": ".tif", "npz": ".npz", "npy": ".npy", "xyz": ".xyz"}
@@ -56,8 +57,8 @@ def _check(tmp_path, kind, data):
 @pytest.mark.parametrize("kind", sorted(_SUFFIX))
 @_SETTINGS
 @given(data=st.data())
-def test_mutated_files_read_or_raise_format_error(tmp_path, seeds, kind, data):
-    raw = bytearray(seeds[kind])
+def test_mutated_files_read_or_raise_format_error(tmp_path, kind, data):
+    raw = bytearray(_seeds()[kind])
     n_flips = data.draw(st.integers(1, 8))
     for _ in range(n_flips):
         i = data.draw(st.integers(0, len(raw) - 1))
@@ -68,6 +69,6 @@ def test_mutated_files_read_or_raise_format_error(tmp_path, seeds, kind, data):
 @pytest.mark.parametrize("kind", sorted(_SUFFIX))
 @_SETTINGS
 @given(fraction=st.floats(0.0, 0.999))
-def test_truncated_files_read_or_raise_format_error(tmp_path, seeds, kind, fraction):
-    raw = seeds[kind]
+def test_truncated_files_read_or_raise_format_error(tmp_path, kind, fraction):
+    raw = _seeds()[kind]
     _check(tmp_path, kind, raw[: max(1, int(len(raw) * fraction))])

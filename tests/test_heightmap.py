@@ -178,7 +178,7 @@ def test_windows_are_separable_and_bounded(kind):
     w = window_2d((16, 24), kind)
     assert w.shape == (16, 24)
     assert np.all((w >= 0) & (w <= 1 + 1e-12))
-    u, s, vt = np.linalg.svd(w)
+    _u, s, _vt = np.linalg.svd(w)
     assert s[1] < 1e-12 * s[0]  # rank one: an outer product
 
 

@@ -1,0 +1,118 @@
+"""Tests of the SurfaceTopography bridge (data_formats/extra.py)."""
+
+from __future__ import annotations
+
+import builtins
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scatterkit.data_formats import (
+    CorruptFileError,
+    FormatError,
+    MissingDependencyError,
+    MissingUnitError,
+    UnsupportedDataError,
+    read,
+)
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+needs_data = pytest.mark.skipif(not REAL.is_dir(), reason="shared test data not present")
+needs_st = pytest.importorskip
+
+
+def _hide_surface_topography(monkeypatch: pytest.MonkeyPatch) -> None:
+    real_import = builtins.__import__
+
+    def fake_import(name: str, *args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        if name.split(".")[0] == "SurfaceTopography":
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+
+
+@needs_data
+def test_missing_extra_raises_missing_dependency(monkeypatch: pytest.MonkeyPatch) -> None:
+    _hide_surface_topography(monkeypatch)
+    with pytest.raises(MissingDependencyError, match=r"pip install scatterkit\[formats\]"):
+        read(REAL / "plu-1.plu")
+
+
+@needs_data
+def test_transpose_and_pitch_match_surface_topography() -> None:
+    st = needs_st("SurfaceTopography")
+    reader = st.open_topography(str(REAL / "al3d-1.al3d"), format="al3d")
+    topo = reader.topography()
+    hm = read(REAL / "al3d-1.al3d")
+    nx, ny = topo.nb_grid_pts
+    assert hm.shape == (ny, nx) == (296, 200)
+    np.testing.assert_array_equal(hm.heights_m, np.asarray(topo.heights()).T)  # unit m
+    # pitch = physical_size / nb_grid_pts (SurfaceTopography's pixel_size)
+    sizes, counts = topo.physical_sizes, topo.nb_grid_pts
+    assert hm.pitch_m == pytest.approx(tuple(s / n for s, n in zip(sizes, counts, strict=True)))
+
+
+@needs_data
+def test_channel_choice_by_name_and_index() -> None:
+    needs_st("SurfaceTopography")
+    di = REAL / "di-3.di"
+    assert read(di).channel == "ZSensor"  # the calibrated sensor; see extra.py's notes
+    height = read(di, channel="Height")
+    assert height.channel == "Height" and read(di, channel=3).channel == "Height"
+    assert 1e-9 < np.nanstd(height.heights_m) < 1e-6
+    with pytest.raises(FormatError, match=r"'ZSensor'.*'Height'"):
+        read(di, channel="Topography")
+    with pytest.raises(UnsupportedDataError, match="not heights"):
+        read(di, channel="Phase")
+    ibw = read(REAL / "spot_1-1000nm.ibw", channel="HeightRetrace")
+    assert ibw.channel == "HeightRetrace"
+
+
+@needs_data
+def test_profile_is_one_row() -> None:
+    needs_st("SurfaceTopography")
+    hm = read(REAL / "opdx-3.opdx")
+    assert hm.is_profile and hm.shape == (1, 3001)
+    assert hm.pitch_y_m == hm.pitch_x_m
+
+
+@needs_data
+def test_nms_needs_pitch() -> None:
+    needs_st("SurfaceTopography")
+    with pytest.raises(MissingUnitError, match="pitch"):
+        read(REAL / "nms-1.nms")
+    hm = read(REAL / "nms-1.nms", pitch="0.3125um")
+    assert hm.pitch_source == "user" and hm.z_unit_source == "assumed"
+
+
+@needs_data
+def test_corrupt_vendor_file_is_wrapped(tmp_path: Path) -> None:
+    needs_st("SurfaceTopography")
+    for name, cut in (("plu-1.plu", 1000), ("frt-2.frt", 5000), ("tmd-1.tmd", 100)):
+        p = tmp_path / name
+        p.write_bytes((REAL / name).read_bytes()[:cut])
+        with pytest.raises(FormatError) as info:
+            read(p)
+        assert str(p) in str(info.value)
+        assert isinstance(info.value, CorruptFileError | UnsupportedDataError)
+
+
+@needs_data
+def test_garbage_with_vendor_suffix_is_wrapped(tmp_path: Path) -> None:
+    needs_st("SurfaceTopography")
+    p = tmp_path / "x.opd"
+    p.write_bytes(b"\x00\x01" * 300)
+    with pytest.raises(CorruptFileError, match=r"x\.opd"):
+        read(p)
+
+
+@needs_data
+def test_park_tiff_is_read_from_private_tags(tmp_path: Path) -> None:
+    needs_st("SurfaceTopography")
+    p = tmp_path / "park.tif"
+    shutil.copy(REAL / "example_ps.tiff", p)
+    hm = read(p)
+    assert hm.format == "park-tiff" and hm.channel == "Z Height" and hm.shape == (512, 512)
