@@ -17,6 +17,9 @@ COMMANDS: dict[str, str] = {
     "info": "info",
     "convert": "convert",
     "synth": "synth",
+    "brdf": "brdf",
+    "validate": "validate",
+    "flatland": "flatland",
 }
 
 

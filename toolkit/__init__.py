@@ -24,8 +24,16 @@ __all__ = [
     "ScatterkitValueError",
     "ScatterkitWarning",
     "__version__",
+    "brdf",
     "read",
 ]
+
+
+def brdf(surface, source, **kwargs):
+    """BRDF of a surface patch under a natural source; see :func:`scatterkit.lobe.brdf`."""
+    from .lobe import brdf as _brdf
+
+    return _brdf(surface, source, **kwargs)
 
 
 def read(path, **kwargs):

@@ -1,0 +1,136 @@
+"""``scatterkit flatland PROFILE``: the flatland BRDF of a profile by the coherence method.
+
+Thin wrapper of :func:`scatterkit.flatland.flatland_dataset` (paper Sec. 8.2, the 1-D Eq. 42);
+writes a netCDF file with the variable ``brdf`` (1/rad) over ``wavelength`` and ``theta_o``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from ._args import add_read_options, length, read_surface
+
+
+def _wavelengths(text: str):
+    from scatterkit.errors import ScatterkitValueError
+    from scatterkit.flatland import parse_wavelengths
+
+    try:
+        return parse_wavelengths(text)
+    except ScatterkitValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _angles(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--angles takes a number of pixels, got {text!r}") from None
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"--angles needs at least 2 pixels, got {n}")
+    return n
+
+
+def add_flatland_options(p: argparse.ArgumentParser) -> None:
+    """Source, material, spectral and angular options shared with ``validate flatland``."""
+    p.add_argument("--source-radius", type=length, default=1e-3, metavar="LENGTH",
+                   help="source disk radius (default 1mm)")
+    p.add_argument("--source-distance", type=length, default=0.05, metavar="LENGTH",
+                   help="distance of the source centre (default 5cm)")
+    p.add_argument("--theta-i", type=float, default=30.0, metavar="DEG",
+                   help="incidence angle of the source centre, degrees (default 30)")
+    p.add_argument("--material", default=None, metavar="NAME|INDEX|CSV",
+                   help="substrate: a name (aluminium, gold), a constant index (0.96+6.69j) "
+                        "or a wavelength_nm,n,k CSV table")
+    p.add_argument("--wavelengths", type=_wavelengths, default="380nm:780nm:32",
+                   metavar="START:STOP:N|L1,L2,...",
+                   help="centres of N equal bins spanning START-STOP, or a list "
+                        "(default 380nm:780nm:32)")
+    p.add_argument("--angles", type=_angles, default=1024, metavar="N",
+                   help="outgoing-angle pixels spanning -90..90 deg (default 1024)")
+    p.add_argument("--window", default="hann",
+                   choices=("hann", "tukey", "blackman-harris", "rectangular"),
+                   help="window on the transmission function (default hann)")
+    p.add_argument("--source-mapping", default="exact", choices=("exact", "paraxial"),
+                   help="mapping of the source disk onto frequencies (default exact)")
+    p.add_argument("--curvature", action=argparse.BooleanOptionalAction, default=False,
+                   help="apply the incident wavefront curvature to the transmission function")
+    p.add_argument("--row", type=int, default=None, metavar="INDEX",
+                   help="row of a 2-D map to use as the profile (default: a profile is required)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    add_read_options(p)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("flatland", help="flatland BRDF of a profile (coherence method)",
+                       description="Compute the flatland (x-z plane) BRDF of a surface profile "
+                                   "under a disk source by the coherence method and write it "
+                                   "as netCDF (variable brdf, 1/rad).")
+    p.add_argument("profile", help="profile file (CSV, .npy, or any readable height map)")
+    p.add_argument("-o", "--output", required=True, help="output netCDF file (.nc)")
+    add_flatland_options(p)
+    p.set_defaults(func=run)
+
+
+def load_profile(args: argparse.Namespace, path: str):
+    """Read ``path`` and return a one-row HeightMap (``--row`` picks a row of a map)."""
+    from scatterkit.errors import ScatterkitValueError
+
+    hm = read_surface(args, path)
+    if hm.shape[0] != 1:
+        if args.row is None:
+            raise ScatterkitValueError(
+                f"{path} is a {hm.shape[0]}x{hm.shape[1]} map; flatland needs a profile "
+                "(pass --row INDEX to use one row)")
+        if not -hm.shape[0] <= args.row < hm.shape[0]:
+            raise ScatterkitValueError(f"--row {args.row} is outside the map's {hm.shape[0]} rows")
+        hm = hm.with_heights(hm.heights_m[args.row : args.row + 1 or None])
+    return hm
+
+
+def options(args: argparse.Namespace) -> dict:
+    """Library keyword arguments from the parsed options."""
+    from scatterkit.errors import ScatterkitValueError
+    from scatterkit.flatland import angle_grid
+
+    if not 0 <= args.theta_i < 90:
+        raise ScatterkitValueError(f"--theta-i must lie in [0, 90) degrees, got {args.theta_i}")
+    return dict(theta_i_rad=math.radians(args.theta_i), sampling=args.wavelengths,
+                theta_o_rad=angle_grid(args.angles), source_radius_m=args.source_radius,
+                source_distance_m=args.source_distance, window=args.window,
+                source_mapping=args.source_mapping, curvature=args.curvature)
+
+
+def material_spec(text: str | None, default: str):
+    """A material argument as :meth:`Material.resolve` takes it (numbers become complex)."""
+    if text is None:
+        return default
+    try:
+        return complex(text.replace(" ", ""))
+    except ValueError:
+        return text
+
+
+def run(args: argparse.Namespace) -> int:
+    from scatterkit.flatland import flatland_dataset
+
+    hm = load_profile(args, args.profile)
+    ds = flatland_dataset(hm, material_spec(args.material, "aluminium"), **options(args))
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ds.to_netcdf(out, engine="h5netcdf")
+    summary = {"output": str(out), "method_time_s": ds.attrs["method_time_s"],
+               "peak_brdf_per_rad": float(ds["brdf"].max())}
+    if args.json:
+        print(json.dumps(summary))
+    elif not args.quiet:
+        print(f"wrote {out}: {ds.sizes['wavelength']} wavelengths x {ds.sizes['theta_o']} "
+              f"angles, peak {summary['peak_brdf_per_rad']:.4g} /rad, "
+              f"method {summary['method_time_s']:.3f} s", file=sys.stdout)
+    return 0

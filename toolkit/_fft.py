@@ -1,0 +1,41 @@
+"""Numerics backend: the one place that chooses the FFT library, its threads and precision.
+
+Every FFT of scatterkit goes through these functions (prysm's ``mathops`` idea), so the library
+(``scipy.fft`` by default) and the number of worker threads can be switched in one place:
+set ``scatterkit._fft.WORKERS`` or the environment variable ``SCATTERKIT_FFT_WORKERS``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import scipy.fft as _sfft
+
+__all__ = ["WORKERS", "fft2", "fftfreq", "hfft2", "ifft2", "ihfft2", "next_fast_len"]
+
+#: Worker threads for scipy.fft (-1: all cores).
+WORKERS: int = int(os.environ.get("SCATTERKIT_FFT_WORKERS", "-1"))
+
+fftfreq = np.fft.fftfreq
+next_fast_len = _sfft.next_fast_len
+
+
+def fft2(x: np.ndarray, s: tuple[int, int] | None = None) -> np.ndarray:
+    """Forward 2-D FFT over the last two axes (sign ``exp(-i G r)``), zero-padded to ``s``."""
+    return _sfft.fft2(x, s=s, workers=WORKERS, overwrite_x=False)
+
+
+def ifft2(x: np.ndarray, s: tuple[int, int] | None = None) -> np.ndarray:
+    """Inverse 2-D FFT (with the 1/n normalisation)."""
+    return _sfft.ifft2(x, s=s, workers=WORKERS)
+
+
+def ihfft2(x: np.ndarray) -> np.ndarray:
+    """Inverse FFT of a real array, returning the half plane of its Hermitian result."""
+    return _sfft.ihfft2(x, workers=WORKERS)
+
+
+def hfft2(x: np.ndarray, s: tuple[int, int]) -> np.ndarray:
+    """Forward FFT of a Hermitian signal given by its half plane ``x``; real output."""
+    return _sfft.hfft2(x, s=s, workers=WORKERS)

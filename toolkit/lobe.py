@@ -1,0 +1,795 @@
+"""Coherence-dependent BRDF of a measured surface patch (Steinberg & Yan 2021, Eqs. 42-44).
+
+For natural light from a spherical source of angular radius :math:`\\alpha` (:math:`\\sin\\alpha =
+\\rho/s`) the BRDF of the patch is, in the normalised form of physics.md Sec. 5.3 (default,
+``model="rr"``),
+
+.. math::
+
+    f(\\Omega', \\hat e, \\lambda) = \\frac{4\\cos\\theta_i\\cos\\theta_o}
+    {(\\cos\\theta_i+\\cos\\theta_o)^2}\\,\\bar Q\\,\\frac{S_\\gamma(\\mathbf G_0)}{\\lambda^2 A_w},
+    \\qquad S_\\gamma(\\mathbf G_0) = \\mathcal F\\{\\mathcal A_\\gamma\\,\\mu\\}(\\mathbf G_0)
+
+(1/sr), with :math:`\\mathbf G_0 = k(\\hat e_\\perp + \\Omega'_\\perp)`, :math:`\\gamma =
+k(\\cos\\theta_i + \\cos\\theta_o)`, :math:`\\mu` the degree of coherence of the source on the
+surface and :math:`\\bar Q` Church's polarisation factor for natural light. It reduces to the
+Fresnel reflectance for a flat mirror, to Rayleigh-Rice for smooth surfaces and to the coherent
+speckle :math:`|T|^2` as the source shrinks. ``model="paper"`` uses the paper's literal
+obliquity :math:`\\mathrm{tr}[\\mathbf{HQ}(\\mathbf{HQ})^\\dagger]/(2\\cos\\theta_i\\cos\\theta_o)`
+instead of :math:`C\\bar Q` (Eq. 42 read literally; it counts obliquity twice, physics.md 5.6),
+for comparison only.
+
+Two evaluation methods share the same physics (registry :data:`BRDF_METHODS`):
+
+``"levels"`` (default)
+    :math:`\\gamma` levels common to all wavelengths (:mod:`scatterkit.response`), Eq. 44 on the
+    zero-padded FFT grid for each (wavelength, level) pair that a direction needs, bilinear
+    interpolation to the requested directions and cubic Lagrange interpolation in
+    :math:`\\gamma`.
+``"exact"``
+    Brute force: for every (wavelength, direction) the exact :math:`\\gamma`, a fresh
+    autocorrelation and a direct DTFT of :math:`\\mathcal A\\mu` at the exact
+    :math:`\\mathbf G_0`. Only for small maps; it is the reference the fast route is tested
+    against.
+
+References
+----------
+Steinberg, S. and Yan, L.-Q. (2021). A Generic Framework for Physical Light Transport.
+ACM Trans. Graph. 40(4). Church, E. L. et al. (1979) for the polarisation factors.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import _fft
+from .errors import SamplingWarning, ScatterkitValueError
+from .heightmap import HeightMap
+from .response import FrequencyResponse
+
+__all__ = [
+    "BRDF_METHODS",
+    "MODELS",
+    "Lobe",
+    "brdf",
+    "direction_grid",
+    "evaluate",
+    "lobe_summary",
+]
+
+MODELS = ("rr", "paper")
+
+
+def direction_grid(resolution: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel-centre direction cosines covering the unit disk: ``u = e_x``, ``v = e_y``.
+
+    Parameters
+    ----------
+    resolution : int
+        Number of samples along each axis of the square [-1, 1]^2.
+
+    Returns
+    -------
+    u, v : (resolution,) ndarray
+        Centres ``-1 + (i + 1/2) 2 / resolution``.
+    """
+    if resolution < 2:
+        raise ScatterkitValueError(f"resolution must be at least 2, got {resolution}")
+    c = -1.0 + (np.arange(resolution) + 0.5) * 2.0 / resolution
+    return c, c.copy()
+
+
+@dataclass(frozen=True)
+class Lobe:
+    """Result of :func:`evaluate` at a list of directions.
+
+    Attributes
+    ----------
+    brdf : (n_wavelengths, n_directions) ndarray
+        BRDF in 1/sr (NaN where not propagating or not resolvable).
+    albedo : (n_wavelengths,) ndarray
+        Directional-hemispherical reflectance (integrated on the FFT grid).
+    albedo_specular : (n_wavelengths,) ndarray
+        Its coherent (specular) part, :math:`\\bar Q_{spec}|\\langle e^{-i\\gamma h}\\rangle|^2`.
+    valid : (n_wavelengths, n_directions) bool ndarray
+        Directions that are propagating and inside the resolvable cone.
+    seconds : float
+        Wall time of the evaluation.
+    """
+
+    brdf: np.ndarray
+    albedo: np.ndarray
+    albedo_specular: np.ndarray
+    valid: np.ndarray
+    seconds: float
+
+
+# -- geometry and polarisation factors ------------------------------------------------------
+def _frame(theta_i: float, phi_i: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Omega'_perp, and the specular-azimuth unit vectors u_hat, v_hat (physics.md 1.3)."""
+    c = np.array([math.cos(phi_i), math.sin(phi_i)])
+    omega_t = math.sin(theta_i) * c
+    u_hat = -c
+    v_hat = np.array([-u_hat[1], u_hat[0]])  # z x u
+    return omega_t, u_hat, v_hat
+
+
+def _obliquity_factor(
+    model: str, theta_i: float, ex: np.ndarray, ey: np.ndarray, eps: complex,
+    u_hat: np.ndarray, v_hat: np.ndarray,
+) -> np.ndarray:
+    """The factor multiplying S / (lambda^2 A_w): C Qbar (rr) or tr[HQ(HQ)^+]/(2 ci co)."""
+    from .polarization import church_q, far_field_h, obliquity_c, q_bar
+
+    ez = np.sqrt(np.clip(1.0 - ex * ex - ey * ey, 0.0, None))
+    theta_o = np.arccos(np.clip(ez, -1.0, 1.0))
+    phi_o = np.arctan2(ex * v_hat[0] + ey * v_hat[1], ex * u_hat[0] + ey * u_hat[1])
+    q = church_q(theta_i, theta_o, phi_o, eps)
+    if model == "rr":
+        return obliquity_c(theta_i, theta_o) * q_bar(q)
+    hmat = far_field_h(theta_i, theta_o, phi_o)
+    hq = hmat @ q
+    tr = np.einsum("...ij,...ij->...", hq, np.conj(hq)).real
+    return tr / (2.0 * math.cos(theta_i) * np.maximum(ez, 1e-300))
+
+
+def _lagrange4(t: np.ndarray) -> np.ndarray:
+    """Cubic Lagrange weights of nodes -1, 0, 1, 2 at t in [0, 1): shape (4, ...)."""
+    return np.stack([
+        -t * (t - 1) * (t - 2) / 6.0,
+        (t + 1) * (t - 1) * (t - 2) / 2.0,
+        -(t + 1) * t * (t - 2) / 2.0,
+        (t + 1) * t * (t - 1) / 6.0,
+    ])
+
+
+def _keys_weights(t: np.ndarray) -> np.ndarray:
+    """Keys (a = -1/2) cubic-convolution weights of taps -1, 0, 1, 2 at t in [0, 1)."""
+    t2 = t * t
+    t3 = t2 * t
+    return np.stack([
+        -0.5 * t3 + t2 - 0.5 * t,
+        1.5 * t3 - 2.5 * t2 + 1.0,
+        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
+        0.5 * t3 - 0.5 * t2,
+    ]).astype(np.float32)
+
+
+def _interpolate(grid: np.ndarray, pos_y: np.ndarray, pos_x: np.ndarray,
+                 kind: str = "cubic") -> np.ndarray:
+    """Interpolate a periodic grid (FFT order) at fractional indices.
+
+    ``"cubic"`` is Keys' cubic convolution (16 taps): on the twice-oversampled grid of Eq. 44
+    its relative L1 error on fully developed coherent speckle is about 2 %, 0.2 % at 4x
+    oversampling; ``"linear"`` is bilinear (about 6 % and 1.6 %). Smoothed (partially
+    coherent) lobes are far smoother than speckle, and both errors fall accordingly.
+    """
+    my, mx = grid.shape
+    y0f = np.floor(pos_y)
+    x0f = np.floor(pos_x)
+    ty = pos_y - y0f
+    tx = pos_x - x0f
+    y0 = y0f.astype(np.intp)
+    x0 = x0f.astype(np.intp)
+    if kind == "linear":
+        wy = np.stack([1 - ty, ty]).astype(np.float32)
+        wx = np.stack([1 - tx, tx]).astype(np.float32)
+        offsets = (0, 1)
+    elif kind == "cubic":
+        wy = _keys_weights(ty)
+        wx = _keys_weights(tx)
+        offsets = (-1, 0, 1, 2)
+    else:
+        raise ScatterkitValueError(f"unknown interpolation {kind!r}; expected 'cubic' or 'linear'")
+    out = np.zeros(pos_y.shape, dtype=np.float64)
+    for a, oy in enumerate(offsets):
+        rows = (y0 + oy) % my
+        row_acc = np.zeros(pos_y.shape, dtype=np.float64)
+        for b, ox in enumerate(offsets):
+            row_acc += wx[b] * grid[rows, (x0 + ox) % mx]
+        out += wy[a] * row_acc
+    return out
+
+
+# -- the fast route ----------------------------------------------------------------------------
+def _block_sum(grid: np.ndarray, block: int) -> np.ndarray:
+    """Sums over ``block`` x ``block`` tiles (the last tiles may be smaller)."""
+    if block == 1:
+        return grid
+    my, mx = grid.shape
+    ny, nx = -(-my // block), -(-mx // block)
+    if ny * block != my or nx * block != mx:
+        padded = np.zeros((ny * block, nx * block), dtype=grid.dtype)
+        padded[:my, :mx] = grid
+        grid = padded
+    return grid.reshape(ny, block, nx, block).sum(axis=(1, 3))
+
+
+def _block_centres(n: int, block: int) -> np.ndarray:
+    """Mean FFT index of each tile of ``block`` consecutive bins."""
+    starts = np.arange(0, n, block)
+    return np.add.reduceat(np.arange(n, dtype=float), starts) / np.add.reduceat(np.ones(n), starts)
+
+
+def _coherence_table(kernel: str) -> tuple[np.ndarray, float]:
+    """mu_0(b) tabulated on [0, 400] in steps of 2e-3: linear interpolation is good to
+    (2e-3)^2 / 8 * max|mu''| < 1e-7, and the 800 kB table stays in cache."""
+    from .source import coherence_function
+
+    key = ("mu", kernel)
+    cached = _TABLES.get(key)
+    if cached is None:
+        step = 2e-3
+        b = np.arange(0.0, 400.0 + step, step)
+        cached = (coherence_function(b, method=kernel).astype(np.float32), step)
+        _TABLES[key] = cached
+    return cached
+
+
+_TABLES: dict[tuple[str, str], tuple[np.ndarray, float]] = {}
+
+
+def _coherence_on_lags(kernel: str, b: np.ndarray) -> np.ndarray:
+    """mu(b) on the lag grid by linear interpolation in a fine table (float32).
+
+    Beyond the table (b > 400, where |mu| < 2e-5) the closed form is used.
+    """
+    from .source import coherence_function
+
+    table, step = _coherence_table(kernel)
+    pos = b * np.float32(1.0 / step)
+    far = pos >= table.size - 1
+    np.minimum(pos, np.float32(table.size - 2), out=pos)
+    i0 = pos.astype(np.int32)
+    frac = pos - i0
+    out = table[i0]
+    out += frac * (table[i0 + 1] - out)
+    if far.any():
+        out[far] = coherence_function(b[far], method=kernel)
+    return out
+
+
+def _disk_box(m: int, df: float, lam: float, centre: float, guard: int) -> np.ndarray:
+    """FFT indices (in FFT order) of the bins whose direction cosine lies in [-1, 1], plus guard.
+
+    Returned in increasing frequency (as after fftshift), so that the box is a regular
+    sub-grid in frequency.
+    """
+    # bins p with |lam * f_p - centre| < 1, f_p = p_signed * df
+    lo = math.floor((centre - 1.0) / (lam * df)) - guard
+    hi = math.ceil((centre + 1.0) / (lam * df)) + guard
+    lo, hi = max(lo, -(m // 2)), min(hi, (m - 1) // 2)
+    return np.arange(lo, hi + 1) % m
+
+
+def _evaluate_levels(
+    resp: FrequencyResponse,
+    *,
+    ratio: float,
+    wavelengths_m: np.ndarray,
+    ex: np.ndarray,
+    ey: np.ndarray,
+    eps: np.ndarray,
+    kernel: str,
+    model: str,
+    progress: Any = None,
+    interpolation: str = "cubic",
+) -> tuple[np.ndarray, np.ndarray]:
+    r"""Fast route: for each wavelength, the lobe on the FFT grid combined over gamma levels.
+
+    For every wavelength the propagating bins of the zero-padded FFT grid get their own
+    :math:`\gamma`; the smoothed lobes :math:`S_j = \mathcal F\{\mathcal A_j\mu\}` of the levels
+    whose cubic stencil covers them are combined with Lagrange weights into one grid (a box
+    around the propagating disk), which is integrated over the hemisphere (albedo) and
+    interpolated at the requested directions.
+    """
+    fld = resp.field
+    my, mx = resp.fft_shape
+    theta_i = resp.theta_i_rad
+    cos_i = math.cos(theta_i)
+    omega_t, u_hat, v_hat = _frame(theta_i, resp.phi_i_rad)
+    g0, dg = float(resp.gamma_levels_per_m[0]), resp.gamma_step_per_m
+    n_levels = resp.n_levels
+    dfx, dfy = 1.0 / (mx * fld.pitch_x_m), 1.0 / (my * fld.pitch_y_m)
+    lag_radius = resp.lag_radius() if ratio > 0 else None
+    n_wl, n_pts = wavelengths_m.size, ex.size
+    out = np.full((n_wl, n_pts), np.nan)
+    albedo = np.zeros(n_wl)
+    r2 = ex * ex + ey * ey
+    prop = r2 < 1.0
+    guard = 3  # the cubic interpolation reaches two bins beyond the disk
+    for il, lam in enumerate(wavelengths_m):
+        k = 2 * math.pi / lam
+        rows = _disk_box(my, dfy, lam, omega_t[1], guard)
+        cols = _disk_box(mx, dfx, lam, omega_t[0], guard)
+        fy = np.where(rows < my / 2, rows, rows - my) * dfy
+        fx = np.where(cols < mx / 2, cols, cols - mx) * dfx
+        bey = (lam * fy - omega_t[1])[:, None].astype(np.float32)
+        bex = (lam * fx - omega_t[0])[None, :].astype(np.float32)
+        br2 = bex * bex + bey * bey
+        inside = br2 < 1.0
+        bgamma = np.float32(k) * (np.float32(cos_i) + np.sqrt(np.clip(1.0 - br2, 0.0, None)))
+        pos = (bgamma - np.float32(g0)) / np.float32(dg)
+        j1 = np.floor(pos)
+        lw = _lagrange4(pos - j1).astype(np.float32)  # (4, box)
+        j1 = j1.astype(np.int32)
+        j1[~inside] = -10  # no level contributes outside the disk
+        mu = None
+        if lag_radius is not None:
+            mu = _coherence_on_lags(kernel, np.float32(k * ratio) * lag_radius)
+        lo = max(int(j1[inside].min()) - 1, 0)
+        hi = min(int(j1[inside].max()) + 2, n_levels - 1)
+        combined = np.zeros(inside.shape, dtype=np.float32)
+        index = np.ix_(rows, cols)
+        for j in range(lo, hi + 1):
+            acorr = resp.autocorrelation(j)
+            spec = acorr if mu is None else acorr * mu
+            smooth = _fft.hfft2(spec, s=(my, mx))[index]
+            off = j - j1 + 1  # which of the four stencil weights level j takes, 0..3
+            for n in range(4):
+                hit = off == n
+                combined[hit] += lw[n][hit] * smooth[hit]
+            if progress is not None:
+                progress()
+        np.maximum(combined, 0.0, out=combined)  # round-off and interpolation undershoot
+        # hemispherical integral: the obliquity factor is smooth, take it per tile of at most
+        # 0.03 in direction cosine (it is linear to 1e-4 there)
+        block = int(min(8, max(1, 0.03 // (lam * max(dfx, dfy)))))
+        sums = _block_sum(combined, block)
+        tey = _block_sum(np.broadcast_to(bey, inside.shape) * inside, block)
+        tex = _block_sum(np.broadcast_to(bex, inside.shape) * inside, block)
+        cnt = _block_sum(inside.astype(np.float32), block)
+        tiles = np.nonzero((sums > 0) & (cnt > 0))
+        tx_ = tex[tiles] / cnt[tiles]
+        ty_ = tey[tiles] / cnt[tiles]
+        tfac = _obliquity_factor(model, theta_i, tx_.astype(float), ty_.astype(float),
+                                 complex(eps[il]), u_hat, v_hat)
+        albedo[il] = float(np.sum(tfac * sums[tiles])) * dfx * dfy / fld.area_w_m2
+        # the requested directions, in box coordinates
+        fx0 = (ex + omega_t[0]) / lam
+        fy0 = (ey + omega_t[1]) / lam
+        ok = prop & (np.abs(fx0) <= 0.5 / fld.pitch_x_m) & (np.abs(fy0) <= 0.5 / fld.pitch_y_m)
+        idx = np.flatnonzero(ok)
+        py = (fy0[idx] - fy[0]) / dfy
+        px = (fx0[idx] - fx[0]) / dfx
+        vals = _interpolate(combined, py, px, interpolation)
+        factor = _obliquity_factor(model, theta_i, ex[idx], ey[idx], complex(eps[il]),
+                                   u_hat, v_hat) / (lam * lam * fld.area_w_m2)
+        out[il, idx] = factor * np.maximum(vals, 0.0)
+    return out, albedo
+
+
+# -- brute force ------------------------------------------------------------------------------
+def _evaluate_exact(
+    resp: FrequencyResponse,
+    *,
+    ratio: float,
+    wavelengths_m: np.ndarray,
+    ex: np.ndarray,
+    ey: np.ndarray,
+    eps: np.ndarray,
+    kernel: str,
+    model: str,
+    progress: Any = None,
+    interpolation: str = "cubic",
+) -> tuple[np.ndarray, np.ndarray]:
+    from .source import coherence_function
+
+    del interpolation  # exact: no interpolation
+    fld = resp.field
+    my, mx = resp.fft_shape
+    n_work = wavelengths_m.size * ex.size * my * mx
+    if n_work > 2e9:
+        raise ScatterkitValueError(
+            f"the exact method would take {n_work:.2g} operations; use it on small maps "
+            "and few directions (it is the reference for the fast 'levels' method)"
+        )
+    theta_i = resp.theta_i_rad
+    cos_i = math.cos(theta_i)
+    omega_t, u_hat, v_hat = _frame(theta_i, resp.phi_i_rad)
+    dy = _fft.fftfreq(my, 1.0 / (my * fld.pitch_y_m))[:, None]
+    dx = _fft.fftfreq(mx, 1.0 / (mx * fld.pitch_x_m))[None, :]
+    cphi, sphi = math.cos(resp.phi_i_rad), math.sin(resp.phi_i_rad)
+    rad = np.sqrt((cos_i * (dx * cphi + dy * sphi)) ** 2 + (-dx * sphi + dy * cphi) ** 2)
+    out = np.full((wavelengths_m.size, ex.size), np.nan)
+    r2 = ex * ex + ey * ey
+    for il, lam in enumerate(wavelengths_m):
+        k = 2 * math.pi / lam
+        mu = np.ones_like(rad) if ratio == 0 else coherence_function(k * ratio * rad,
+                                                                      method=kernel)
+        for ip in range(ex.size):
+            if r2[ip] >= 1.0:
+                continue
+            fx0 = (ex[ip] + omega_t[0]) / lam
+            fy0 = (ey[ip] + omega_t[1]) / lam
+            if abs(fx0) > 0.5 / fld.pitch_x_m or abs(fy0) > 0.5 / fld.pitch_y_m:
+                continue
+            ez = math.sqrt(1.0 - r2[ip])
+            gamma = k * (cos_i + ez)
+            t = fld.weights * np.exp(-1j * gamma * fld.heights_m)
+            spec = np.fft.fft2(t, s=(my, mx)) * (fld.pitch_x_m * fld.pitch_y_m)
+            acorr = np.fft.ifft2(np.abs(spec) ** 2)
+            phase = np.exp(-2j * math.pi * (fx0 * dx + fy0 * dy))
+            s_val = float(np.real(np.sum(acorr * mu * phase)))
+            fac = _obliquity_factor(model, theta_i, ex[ip:ip + 1], ey[ip:ip + 1],
+                                    complex(eps[il]), u_hat, v_hat)[0]
+            out[il, ip] = fac * max(s_val, 0.0) / (lam * lam * fld.area_w_m2)
+        if progress is not None:
+            progress()
+    return out, np.full(wavelengths_m.size, np.nan)
+
+
+#: Evaluation methods of the lobe (see the module docstring).
+BRDF_METHODS = {"levels": _evaluate_levels, "exact": _evaluate_exact}
+
+
+def evaluate(
+    response: FrequencyResponse,
+    *,
+    source_ratio: float,
+    wavelengths_m: Any,
+    directions: tuple[np.ndarray, np.ndarray],
+    eps: Any,
+    kernel: str = "ball",
+    model: str = "rr",
+    method: str = "levels",
+    interpolation: str = "cubic",
+    progress: Any = None,
+) -> Lobe:
+    """Evaluate the BRDF of a prepared patch for one source at a list of directions.
+
+    Parameters
+    ----------
+    response : FrequencyResponse
+        Source-independent part (surface, incidence, window, levels).
+    source_ratio : float
+        :math:`\\rho/s`, the source radius over its distance (0 = a point source, coherent).
+    wavelengths_m : (n_wavelengths,) array_like
+        Vacuum wavelengths, metres, inside ``response.wavelength_range_m``.
+    directions : (ex, ey)
+        Direction cosines of the outgoing directions in the map frame, each (n_directions,).
+    eps : (n_wavelengths,) array_like of complex
+        Relative permittivity of the material at each wavelength.
+    kernel : {"ball", "disk"}
+        Source model.
+    model : {"rr", "paper"}
+        Normalised (default) or paper-literal obliquity (module docstring).
+    method : {"levels", "exact"}
+        Evaluation route (:data:`BRDF_METHODS`).
+    interpolation : {"cubic", "linear"}
+        Interpolation of the smoothed lobe from the FFT grid to the directions.
+
+    Returns
+    -------
+    Lobe
+    """
+    if model not in MODELS:
+        raise ScatterkitValueError(f"unknown model {model!r}; expected one of {MODELS}")
+    if method not in BRDF_METHODS:
+        raise ScatterkitValueError(f"unknown method {method!r}; expected {tuple(BRDF_METHODS)}")
+    ratio = float(source_ratio)
+    if not (0.0 <= ratio < 1.0):
+        raise ScatterkitValueError(
+            f"source radius / distance must lie in [0, 1): the source must not enclose the "
+            f"surface (got {ratio})"
+        )
+    wl = np.atleast_1d(np.asarray(wavelengths_m, dtype=float))
+    lo, hi = response.wavelength_range_m
+    if wl.min() < lo * (1 - 1e-9) or wl.max() > hi * (1 + 1e-9):
+        raise ScatterkitValueError(
+            f"wavelengths {wl.min():.4g}..{wl.max():.4g} m lie outside the range "
+            f"{lo:.4g}..{hi:.4g} m the frequency response was computed for"
+        )
+    ex = np.asarray(directions[0], dtype=float).ravel()
+    ey = np.asarray(directions[1], dtype=float).ravel()
+    eps_arr = np.broadcast_to(np.asarray(eps, dtype=complex), wl.shape)
+    t0 = time.perf_counter()
+    values, albedo = BRDF_METHODS[method](
+        response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
+        model=model, progress=progress, interpolation=interpolation,
+    )
+    from .polarization import fresnel_reflectance
+
+    gamma_s = 4 * math.pi / wl * math.cos(response.theta_i_rad)
+    coh = np.array([response.coherent_mean(g) for g in gamma_s])
+    spec = fresnel_reflectance(response.theta_i_rad, eps_arr) * np.abs(coh) ** 2
+    return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
+                valid=np.isfinite(values), seconds=time.perf_counter() - t0)
+
+
+def check_patch_vs_coherence(hm_size_m: tuple[float, float], coherence_radius_m: float) -> None:
+    """Warn when the patch is smaller than about 5 coherence radii (a speckle pattern)."""
+    size = min(hm_size_m)
+    if coherence_radius_m > 0 and size < 5 * coherence_radius_m:
+        warnings.warn(
+            f"the patch ({size * 1e6:.3g} um) is smaller than 5 coherence radii "
+            f"({coherence_radius_m * 1e6:.3g} um each): the result is the speckle pattern of "
+            "this patch, not a representative BRDF; use a larger patch or average several",
+            SamplingWarning,
+            stacklevel=3,
+        )
+
+
+# -- the one-call API: scatterkit.brdf -------------------------------------------------------
+def _auto_pad(shape: tuple[int, int], pitch: tuple[float, float], ratio: float,
+              wavelength_max_m: float) -> float:
+    """Zero padding that keeps the grid-to-direction interpolation within budget.
+
+    Near the coherent limit the lobe is speckle on the scale of the FFT grid and the cubic
+    interpolation needs a four-times-padded grid; once the source kernel spans a few bins of
+    the two-times grid the lobe is smooth there and twice is enough.
+    """
+    size = min(shape[1] * pitch[0], shape[0] * pitch[1])
+    kernel_bins = ratio * 2.0 * size / wavelength_max_m
+    return 2.0 if kernel_bins >= 2.0 else 4.0
+
+
+def _sha256(path: str | None) -> str:
+    import hashlib
+    from pathlib import Path
+
+    if not path or not Path(path).is_file():
+        return ""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _progress_bar(total: int, enabled: bool):
+    if not enabled or total < 8:
+        return None, lambda: None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    bar = Progress(TextColumn("BRDF"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                   TimeRemainingColumn(), transient=True)
+    task = bar.add_task("lobe", total=total)
+    bar.start()
+    return (lambda: bar.advance(task)), bar.stop
+
+
+def brdf(
+    surface: Any,
+    source: Any,
+    *,
+    material: Any = "aluminium",
+    wavelengths: Any = None,
+    resolution: int = 256,
+    directions: tuple[np.ndarray, np.ndarray] | None = None,
+    model: str = "rr",
+    window: str = "hann",
+    rtol: float = 0.01,
+    method: str = "levels",
+    response: FrequencyResponse | None = None,
+    progress: bool = False,
+) -> Any:
+    """BRDF of a surface patch under a natural source, as an xarray Dataset (Eqs. 42-44).
+
+    Parameters
+    ----------
+    surface : HeightMap or path
+        The measured patch (a path is read with :func:`scatterkit.data_formats.read`).
+    source : NaturalSource
+        Radius and distance (metres), incidence ``theta_i_rad`` and ``phi_i_rad`` (azimuth of
+        the direction toward the source from the map's +x axis: with ``phi_i_rad = 0`` the
+        source is on the +x side and the mirror direction is ``u = -sin(theta_i)``, ``v = 0``),
+        spectrum (default D65) and kernel (``"ball"`` default, ``"disk"``).
+    material : Material, str, complex or float
+        Anything :meth:`scatterkit.materials.Material.resolve` accepts (name, index, CSV).
+    wavelengths : SpectralSampling, str, float or array, optional
+        Spectral sampling: default 32 bins over 380-730 nm; ``"400nm:700nm:16"``; one
+        wavelength in metres; or an array of wavelengths in metres.
+    resolution : int
+        Samples per axis of the direction-cosine grid over [-1, 1]^2 (ignored when
+        ``directions`` is given).
+    directions : (u, v), optional
+        Explicit outgoing directions (direction cosines, e.g. a goniometer's), each (n,).
+    model : {"rr", "paper"}
+        Normalised form (default) or the paper-literal obliquity, for comparison.
+    window : {"hann", "blackman-harris", "tukey", "rectangular"}
+        Window of the reflected field (the illuminated footprint).
+    rtol : float
+        Target relative L1 error of the fast route against the exact evaluation.
+    method : {"levels", "exact"}
+        Fast route (default) or brute force (small maps only).
+    response : FrequencyResponse, optional
+        A precomputed source-independent part for this surface and incidence (reuse it across
+        sources; see :class:`scatterkit.response.FrequencyResponse`).
+    progress : bool
+        Show a progress bar on long runs.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``brdf`` (``wavelength``, ``v``, ``u``) in 1/sr for natural incident light and
+        polarisation-blind detection, NaN where the direction is not propagating or not
+        resolvable; ``XYZ`` and ``sRGB`` (``v``, ``u``, ``channel``) under the source spectrum;
+        ``brdf_luminance`` (``v``, ``u``) in 1/sr; ``albedo`` and ``albedo_specular``
+        (``wavelength``); ``n`` and ``kappa`` of the material; attributes with the geometry,
+        source, sampling and provenance. With explicit ``directions`` the angular dimensions
+        are replaced by ``direction``.
+    """
+    import xarray as xr
+
+    from . import __version__
+    from .materials import Material
+    from .measurement import brdf_luminance, brdf_to_xyz, xyz_to_srgb
+    from .spectra import SpectralSampling, resolve_spectrum
+
+    t_start = time.perf_counter()
+    if not isinstance(surface, HeightMap):
+        from scatterkit.data_formats import read
+
+        surface = read(surface)
+    sampling = _sampling(wavelengths, SpectralSampling)
+    wl = np.asarray(sampling.wavelengths_m, dtype=float)
+    mat = Material.resolve(material)
+    index = np.asarray(mat.index(wl), dtype=complex)
+    eps = index**2
+    ratio = float(source.radius_m) / float(source.distance_m)
+    theta_i, phi_i = float(source.theta_i_rad), float(source.phi_i_rad)
+    d_c = float(source.coherence_radius(550e-9))
+    check_patch_vs_coherence(surface.size_m, d_c)
+    if response is None:
+        pad = _auto_pad(surface.shape, surface.pitch_m, ratio, float(wl.max()))
+        response = FrequencyResponse.compute(
+            surface, theta_i_rad=theta_i, phi_i_rad=phi_i,
+            wavelength_range_m=(float(wl.min()), float(wl.max())), window=window, rtol=rtol,
+            pad=pad, precompute=False,
+        )
+    elif (abs(response.theta_i_rad - theta_i) > 1e-12 or abs(response.phi_i_rad - phi_i) > 1e-12):
+        raise ScatterkitValueError(
+            "the precomputed response was made for another incidence; compute one for "
+            f"theta_i = {math.degrees(theta_i):.4g} deg, phi_i = {math.degrees(phi_i):.4g} deg"
+        )
+    if directions is None:
+        u, v = direction_grid(resolution)
+        uu, vv = np.meshgrid(u, v)
+        ex, ey = uu.ravel(), vv.ravel()
+    else:
+        ex = np.asarray(directions[0], dtype=float).ravel()
+        ey = np.asarray(directions[1], dtype=float).ravel()
+        if ex.shape != ey.shape:
+            raise ScatterkitValueError("directions must be two arrays (u, v) of equal length")
+    total = wl.size * min(response.n_levels, 8) if method == "levels" else wl.size
+    tick, stop = _progress_bar(total, progress)
+    try:
+        lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
+                        eps=eps, kernel=source.kernel, model=model, method=method,
+                        progress=tick)
+    finally:
+        stop()
+    spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
+    values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
+    xyz = brdf_to_xyz(values, sampling, spectrum)
+    lum = brdf_luminance(values, sampling, spectrum)
+    peak_y = np.nanmax(xyz[..., 1]) if np.isfinite(xyz[..., 1]).any() else 1.0
+    srgb = xyz_to_srgb(xyz / (peak_y if peak_y > 0 else 1.0), encode=True, clip=True)
+    fld = response.field
+    attrs = {
+        "theta_i_rad": theta_i,
+        "phi_i_rad": phi_i,
+        "source_radius_m": float(source.radius_m),
+        "source_distance_m": float(source.distance_m),
+        "source_kernel": source.kernel,
+        "source_solid_angle_sr": float(source.solid_angle_sr),
+        "coherence_radius_550nm_m": d_c,
+        "material": mat.name,
+        "model": model,
+        "method": method,
+        "window": window,
+        "rtol": rtol,
+        "pixel_pitch_x_m": surface.pitch_x_m,
+        "pixel_pitch_y_m": surface.pitch_y_m,
+        "patch_size_x_m": surface.size_m[0],
+        "patch_size_y_m": surface.size_m[1],
+        "illuminated_area_m2": fld.area_w_m2,
+        "height_rms_m": fld.sigma_m,
+        "phase_upsampling": fld.upsampling,
+        "gamma_levels": response.n_levels,
+        "fft_shape": list(response.fft_shape),
+        "surface_file": str(surface.source or ""),
+        "surface_sha256": _sha256(surface.source),
+        "spectrum": str(getattr(spectrum, "name", "")),
+        "scatterkit_version": __version__,
+        "runtime_s": 0.0,
+        "Conventions": "u = e_x (map columns), v = e_y (map rows); SI units",
+    }
+    wl_coord = ("wavelength", wl, {"units": "m", "long_name": "vacuum wavelength"})
+    channel = ("channel", ["R", "G", "B"])
+    if directions is None:
+        shape = (wl.size, v.size, u.size)
+        dims3 = ("wavelength", "v", "u")
+        dims_img = ("v", "u")
+        coords = {"wavelength": wl_coord,
+                  "u": ("u", u, {"units": "1", "long_name": "direction cosine e_x"}),
+                  "v": ("v", v, {"units": "1", "long_name": "direction cosine e_y"})}
+        img_shape = (v.size, u.size)
+    else:
+        shape = (wl.size, ex.size)
+        dims3 = ("wavelength", "direction")
+        dims_img = ("direction",)
+        coords = {"wavelength": wl_coord,
+                  "u": ("direction", ex, {"units": "1", "long_name": "direction cosine e_x"}),
+                  "v": ("direction", ey, {"units": "1", "long_name": "direction cosine e_y"})}
+        img_shape = (ex.size,)
+    coords["channel"] = channel
+    ds = xr.Dataset(
+        {
+            "brdf": (dims3, lobe.brdf.reshape(shape),
+                     {"units": "1/sr", "long_name": "BRDF, natural light, polarisation-blind"}),
+            "XYZ": ((*dims_img, "channel"), xyz.reshape((*img_shape, 3)),
+                    {"units": "1", "long_name": "relative CIE 1931 XYZ (white Lambertian Y=1)"}),
+            "sRGB": ((*dims_img, "channel"), srgb.reshape((*img_shape, 3)),
+                     {"units": "1", "long_name": "encoded sRGB, brightest direction Y = 1"}),
+            "brdf_luminance": (dims_img, lum.reshape(img_shape),
+                               {"units": "1/sr", "long_name": "luminance-weighted BRDF"}),
+            "albedo": ("wavelength", lobe.albedo,
+                       {"units": "1", "long_name": "directional-hemispherical reflectance"}),
+            "albedo_specular": ("wavelength", lobe.albedo_specular,
+                                {"units": "1", "long_name": "specular (coherent) reflectance"}),
+            "resolvable_fraction": ("wavelength", _resolvable_fraction(lobe.valid, ex, ey),
+                                    {"units": "1", "long_name": "fraction of the propagating "
+                                     "directions inside the resolvable cone"}),
+            "n": ("wavelength", index.real, {"units": "1", "long_name": "refractive index"}),
+            "kappa": ("wavelength", index.imag, {"units": "1", "long_name": "extinction"}),
+        },
+        coords=coords,
+        attrs=attrs,
+    )
+    ds.attrs["runtime_s"] = time.perf_counter() - t_start
+    return ds
+
+
+def _resolvable_fraction(valid: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
+    prop = (ex * ex + ey * ey) < 1.0
+    n = max(int(prop.sum()), 1)
+    return valid[:, prop].sum(axis=1) / n
+
+
+def _sampling(wavelengths: Any, cls: Any) -> Any:
+    if wavelengths is None:
+        return cls.uniform()
+    if isinstance(wavelengths, cls):
+        return wavelengths
+    if isinstance(wavelengths, str):
+        return cls.from_string(wavelengths)
+    arr = np.atleast_1d(np.asarray(wavelengths, dtype=float))
+    if arr.size == 1:
+        return cls.single(float(arr[0]))
+    if np.any(np.diff(arr) <= 0):
+        raise ScatterkitValueError("wavelengths must increase strictly")
+    mids = 0.5 * (arr[1:] + arr[:-1])
+    edges = np.concatenate([[arr[0] - (mids[0] - arr[0])], mids,
+                            [arr[-1] + (arr[-1] - mids[-1])]])
+    return cls(edges, arr)
+
+
+def lobe_summary(ds: Any) -> str:
+    """A few human-readable lines about a lobe Dataset from :func:`brdf`."""
+    wl = ds.wavelength.values
+    mid = int(np.argmin(np.abs(wl - 550e-9)))
+    albedo = float(ds.albedo[mid])
+    spec = float(ds.albedo_specular[mid])
+    d_c = ds.attrs["coherence_radius_550nm_m"]
+    size = min(ds.attrs["patch_size_x_m"], ds.attrs["patch_size_y_m"])
+    lines = [
+        f"wrote lobe: {ds.brdf.shape} (wavelength x v x u), model {ds.attrs['model']}, "
+        f"window {ds.attrs['window']}",
+        f"albedo at {wl[mid] * 1e9:.0f} nm: {albedo:.4f} (specular {spec:.4f}, "
+        f"{100 * spec / albedo if albedo else 0:.1f} %)",
+        f"albedo over the band: {float(ds.albedo.min()):.4f} .. {float(ds.albedo.max()):.4f}",
+        f"coherence radius at 550 nm {d_c * 1e6:.3g} um vs patch {size * 1e6:.3g} um "
+        f"({size / d_c:.1f} coherence radii)",
+        f"resolvable cone: {100 * float(ds.resolvable_fraction.min()):.1f} % of the hemisphere "
+        f"at the shortest wavelength",
+        f"runtime {ds.attrs['runtime_s']:.2f} s",
+    ]
+    return "\n".join(lines)

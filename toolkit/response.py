@@ -1,0 +1,433 @@
+"""Frequency response of a surface patch: the source-independent part of the BRDF.
+
+Implements the frequency transmission function and frequency response of Steinberg & Yan 2021
+(Eq. 43) for a measured height map, in the autocorrelation form used by Eq. 44:
+
+.. math::
+
+    t_\\gamma(\\mathbf r) = w(\\mathbf r)\\,e^{-i\\gamma h(\\mathbf r)},\\qquad
+    T_\\gamma = \\mathcal F\\{t_\\gamma\\},\\qquad
+    \\mathcal A_\\gamma = \\mathcal F^{-1}\\{|T_\\gamma|^2\\},
+
+with :math:`\\gamma = k(\\cos\\theta_i + \\cos\\theta_o)`. The transmission function depends on the
+wavelength and the outgoing direction only through :math:`\\gamma` (and the tangential frequency),
+so one set of :math:`\\gamma` levels serves every wavelength and direction; values between levels
+are obtained by four-point (cubic) Lagrange interpolation in :math:`\\gamma` of the smoothed lobe.
+Everything here is independent of the source, so a :class:`FrequencyResponse` can be computed
+once per surface and incidence and reused for many sources (tables, inference, viewing).
+
+References
+----------
+Steinberg, S. and Yan, L.-Q. (2021). A Generic Framework for Physical Light Transport.
+ACM Trans. Graph. 40(4), Sec. 8.1, Eqs. 42-44.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import _fft
+from .errors import SamplingWarning, ScatterkitValueError
+from .heightmap import HeightMap, level, window_2d
+
+__all__ = ["FrequencyResponse", "phase_step_for", "prepare_field"]
+
+#: Largest number of samples the phase-aliasing upsampling may produce.
+MAX_UPSAMPLED_POINTS = 8192 * 8192
+
+
+def phase_step_for(rtol: float) -> float:
+    """Spacing of the :math:`\\gamma` levels in units of :math:`1/\\sigma_h` for a tolerance.
+
+    Cubic Lagrange interpolation of a speckle pattern whose correlation in :math:`\\gamma`
+    falls as :math:`\\exp(-\\delta\\gamma^2\\sigma_h^2)` has a relative error that grows like
+    :math:`(\\delta\\gamma\\,\\sigma_4)^4`, with :math:`\\sigma_4 = \\langle (h - \\bar h)^4
+    \\rangle^{1/4}` (1.32 sigma for Gaussian heights; it weighs deep scratches more than sigma
+    does). The constant was measured against the exact evaluation for coherent illumination,
+    the worst case, and leaves half of ``rtol`` to the interpolation between directions.
+
+    Parameters
+    ----------
+    rtol : float
+        Target relative L1 error of the lobe (e.g. 0.01).
+
+    Returns
+    -------
+    float
+        :math:`\\delta\\gamma\\,\\sigma_4` (dimensionless).
+    """
+    if not 0 < rtol < 1:
+        raise ScatterkitValueError(f"rtol must lie in (0, 1), got {rtol}")
+    # measured: delta_gamma * sigma_4 = 0.47 gives 0.5 % on coherent speckle (half of 1 %)
+    return float(min(1.5, 0.47 * (rtol / 0.01) ** 0.25))
+
+
+@dataclass(frozen=True)
+class PreparedField:
+    """Heights and window of a patch ready for the transmission function.
+
+    Attributes
+    ----------
+    heights_m : (rows, cols) ndarray of float
+        Levelled heights centred on their mid-range, metres; 0 where not measured.
+    weights : (rows, cols) ndarray of float
+        Window times validity mask (0 where not measured).
+    pitch_x_m, pitch_y_m : float
+        Pitch in metres (after any upsampling).
+    area_w_m2 : float
+        Effective illuminated area :math:`A_w = \\Delta_x\\Delta_y\\sum w^2`, m^2.
+    sigma_m : float
+        :math:`w^2`-weighted rms height, metres.
+    sigma4_m : float
+        :math:`w^2`-weighted fourth-moment height :math:`\\langle(h-\\bar h)^4\\rangle^{1/4}`,
+        metres; sets the spacing of the gamma levels.
+    half_range_m : float
+        :math:`H = \\max|h|` after centring, metres.
+    upsampling : int
+        Factor by which the map was upsampled against phase aliasing (1 if not).
+    """
+
+    heights_m: np.ndarray
+    weights: np.ndarray
+    pitch_x_m: float
+    pitch_y_m: float
+    area_w_m2: float
+    sigma_m: float
+    sigma4_m: float
+    half_range_m: float
+    upsampling: int = 1
+
+
+def _max_step(h: np.ndarray, valid: np.ndarray) -> float:
+    steps = [0.0]
+    for axis in (0, 1):
+        if h.shape[axis] > 1:
+            d = np.abs(np.diff(h, axis=axis))
+            ok = np.logical_and(np.take(valid, range(1, h.shape[axis]), axis=axis),
+                                np.take(valid, range(h.shape[axis] - 1), axis=axis))
+            if ok.any():
+                steps.append(float(d[ok].max()))
+    return max(steps)
+
+
+def prepare_field(
+    hm: HeightMap,
+    *,
+    gamma_max_per_m: float,
+    window: str = "hann",
+    tukey_alpha: float = 0.25,
+    level_degree: int = 1,
+    upsample: bool = True,
+) -> PreparedField:
+    """Level, centre, window and (if needed) upsample a height map for Eq. 43.
+
+    Parameters
+    ----------
+    hm : HeightMap
+        The patch. Missing points get zero weight in the window.
+    gamma_max_per_m : float
+        Largest :math:`\\gamma` that will be used, rad/m; sets the phase-aliasing check.
+    window : {"hann", "blackman-harris", "tukey", "rectangular"}
+        Taper of the reflected field (the illuminated footprint).
+    tukey_alpha : float
+        Taper fraction of the Tukey window.
+    level_degree : int
+        Degree of the least-squares form removed (weights :math:`w^2`); -1 keeps the form.
+    upsample : bool
+        If the phase step :math:`\\gamma\\,|\\Delta h|` between neighbouring samples exceeds
+        :math:`\\pi` (the field is then not sampled), upsample the heights (cubic spline) by the
+        smallest integer factor that brings it below :math:`\\pi/2`; if False, refuse instead.
+        Between :math:`\\pi/2` and :math:`\\pi` a SamplingWarning says that scatter near the
+        edge of the resolvable cone may alias.
+
+    Returns
+    -------
+    PreparedField
+
+    Raises
+    ------
+    ScatterkitValueError
+        If the map has no measured point, or the slopes are too steep to sample.
+    """
+    valid = hm.valid
+    if not valid.any():
+        raise ScatterkitValueError(
+            "the height map has no measured points (all NaN); nothing scatters"
+        )
+    if min(hm.shape) < 4:
+        raise ScatterkitValueError(
+            f"the height map is too small for a BRDF ({hm.shape}); it needs at least 4 x 4 points"
+        )
+    w = window_2d(hm.shape, window, alpha=tukey_alpha) * valid
+    if not np.any(w > 0):
+        raise ScatterkitValueError("the window leaves no measured point with non-zero weight")
+    if level_degree >= 0:
+        hm = level(hm, degree=level_degree, weights=w**2)
+    h = np.where(valid, hm.heights_m, 0.0)
+    factor = 1
+    step = _max_step(h, valid)
+    if math.pi / 2 < gamma_max_per_m * step <= math.pi:
+        warnings.warn(
+            f"the phase of the reflected field changes by up to {gamma_max_per_m * step:.2f} rad "
+            "between neighbouring samples (above pi/2): scatter near the edge of the resolvable "
+            "cone may alias",
+            SamplingWarning,
+            stacklevel=2,
+        )
+    if gamma_max_per_m * step > math.pi:
+        needed = math.ceil(gamma_max_per_m * step / (math.pi / 2))
+        rows, cols = hm.shape
+        if not upsample or rows * cols * needed**2 > MAX_UPSAMPLED_POINTS:
+            raise ScatterkitValueError(
+                f"the surface is too steep for its pitch: the phase of the reflected field "
+                f"changes by {gamma_max_per_m * step:.2f} rad between neighbouring samples "
+                f"(limit pi/2); it would need {needed}x upsampling. Measure or resample with a "
+                "finer pitch, or crop the map"
+            )
+        from scipy import ndimage
+
+        warnings.warn(
+            f"slopes alias the phase of the reflected field ({gamma_max_per_m * step:.2f} rad "
+            f"per sample); upsampling the heights {needed}x by cubic splines",
+            SamplingWarning,
+            stacklevel=2,
+        )
+        filled = h.copy()
+        if not valid.all():
+            _, (ii, jj) = ndimage.distance_transform_edt(~valid, return_indices=True)
+            filled = h[ii, jj]
+        h = ndimage.zoom(filled, needed, order=3, mode="nearest", grid_mode=True)
+        valid = ndimage.zoom(valid.astype(np.uint8), needed, order=0, mode="nearest",
+                             grid_mode=True) > 0
+        w = window_2d(h.shape, window, alpha=tukey_alpha) * valid
+        h = np.where(valid, h, 0.0)
+        factor = needed
+    px, py = hm.pitch_x_m / factor, hm.pitch_y_m / factor
+    w2 = w * w
+    sw2 = float(w2.sum())
+    hv = h[w > 0]
+    mid = 0.5 * (float(hv.max()) + float(hv.min()))
+    h = np.where(valid, h - mid, 0.0)
+    mean = float((w2 * h).sum() / sw2)
+    sigma = math.sqrt(max(float((w2 * (h - mean) ** 2).sum() / sw2), 0.0))
+    sigma4 = max(float((w2 * (h - mean) ** 4).sum() / sw2), 0.0) ** 0.25
+    return PreparedField(
+        heights_m=h,
+        weights=w,
+        pitch_x_m=px,
+        pitch_y_m=py,
+        area_w_m2=px * py * sw2,
+        sigma_m=sigma,
+        sigma4_m=sigma4,
+        half_range_m=float(np.abs(h[w > 0]).max()),
+        upsampling=factor,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class FrequencyResponse:
+    """Source-independent part of the BRDF of one patch at one incidence (Eqs. 43-44).
+
+    Build it with :meth:`compute`; the BRDF engine (:func:`scatterkit.brdf.brdf`) evaluates it
+    for any source, wavelength set inside ``gamma_range`` and outgoing directions.
+
+    Attributes
+    ----------
+    field : PreparedField
+        The levelled, centred, windowed heights.
+    theta_i_rad, phi_i_rad : float
+        Incidence: polar angle and azimuth (from +x) of the direction toward the source.
+    fft_shape : (My, Mx)
+        Zero-padded FFT size (at least twice the map in each axis).
+    gamma_levels_per_m : (J,) ndarray
+        Uniformly spaced :math:`\\gamma` levels, rad/m.
+    gamma_step_per_m : float
+        Their spacing, rad/m.
+    wavelength_range_m : (float, float)
+        Wavelengths the levels cover.
+    window : str
+        Window name.
+    """
+
+    field: PreparedField
+    theta_i_rad: float
+    phi_i_rad: float
+    fft_shape: tuple[int, int]
+    gamma_levels_per_m: np.ndarray
+    gamma_step_per_m: float
+    wavelength_range_m: tuple[float, float]
+    window: str
+    rtol: float
+    _cache: dict[Any, Any] = field(default_factory=dict, repr=False)
+    keep: bool = True
+
+    # ------------------------------------------------------------------------------------
+    @classmethod
+    def compute(
+        cls,
+        hm: HeightMap,
+        *,
+        theta_i_rad: float,
+        phi_i_rad: float = 0.0,
+        wavelength_range_m: tuple[float, float],
+        window: str = "hann",
+        tukey_alpha: float = 0.25,
+        rtol: float = 0.01,
+        pad: float = 2.0,
+        level_degree: int = 1,
+        gamma_step_per_m: float | None = None,
+        memory_limit_bytes: float = 3e9,
+        precompute: bool = True,
+    ) -> FrequencyResponse:
+        """Prepare the patch and compute the autocorrelations at every :math:`\\gamma` level.
+
+        Parameters
+        ----------
+        hm : HeightMap
+            The patch.
+        theta_i_rad : float
+            Polar angle of the direction toward the source, in [0, pi/2) rad.
+        phi_i_rad : float
+            Its azimuth from the map's +x axis, rad.
+        wavelength_range_m : (float, float)
+            Shortest and longest vacuum wavelength to be evaluated, metres.
+        window : str
+            Field window (``"hann"`` default, ``"blackman-harris"``, ``"tukey"``,
+            ``"rectangular"``).
+        rtol : float
+            Target relative L1 error of the lobe; sets the level spacing.
+        pad : float
+            Zero-padding factor of the FFTs (>= 2, required by Eq. 44).
+        level_degree : int
+            Form removal degree (default 1, a plane).
+        gamma_step_per_m : float, optional
+            Override the level spacing, rad/m.
+        memory_limit_bytes : float
+            If the autocorrelations of all levels would take more, they are recomputed on
+            demand instead of kept.
+        precompute : bool
+            Compute (and keep) all levels now; otherwise on first use.
+
+        Returns
+        -------
+        FrequencyResponse
+        """
+        theta_i = float(theta_i_rad)
+        if not (0.0 <= theta_i < math.pi / 2):
+            raise ScatterkitValueError(
+                f"theta_i must lie in [0, 90) degrees, got {math.degrees(theta_i):.3g} deg"
+            )
+        lo, hi = (float(v) for v in wavelength_range_m)
+        if not (0 < lo <= hi and math.isfinite(hi)):
+            raise ScatterkitValueError(f"bad wavelength range {wavelength_range_m!r} (metres)")
+        if pad < 2:
+            raise ScatterkitValueError(f"pad must be at least 2 (Eq. 44 needs it), got {pad}")
+        cos_i = math.cos(theta_i)
+        gamma_min = 2 * math.pi / hi * cos_i
+        gamma_max = 2 * math.pi / lo * (1.0 + cos_i)
+        fld = prepare_field(hm, gamma_max_per_m=gamma_max, window=window,
+                            tukey_alpha=tukey_alpha, level_degree=level_degree)
+        rows, cols = fld.heights_m.shape
+        fft_shape = (_fft.next_fast_len(math.ceil(pad * rows)),
+                     _fft.next_fast_len(math.ceil(pad * cols)))
+        if gamma_step_per_m is None:
+            step = phase_step_for(rtol) / max(fld.sigma4_m, 1e-30)
+        else:
+            step = float(gamma_step_per_m)
+        span = gamma_max - gamma_min
+        step = min(step, max(span, 1e-12 * gamma_max) / 1.0)
+        n_inner = max(1, math.ceil(span / step))
+        step = span / n_inner if span > 0 else step
+        # one level below the range and two above give every point a full cubic stencil
+        levels = gamma_min + step * np.arange(-1, n_inner + 3)
+        per_level = fft_shape[0] * (fft_shape[1] // 2 + 1) * 8
+        keep = per_level * levels.size <= memory_limit_bytes
+        resp = cls(field=fld, theta_i_rad=theta_i, phi_i_rad=float(phi_i_rad),
+                   fft_shape=fft_shape, gamma_levels_per_m=levels, gamma_step_per_m=step,
+                   wavelength_range_m=(lo, hi), window=window, rtol=rtol, keep=keep)
+        if precompute and keep:
+            for j in range(levels.size):
+                resp.autocorrelation(j)
+        return resp
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def n_levels(self) -> int:
+        """Number of :math:`\\gamma` levels."""
+        return int(self.gamma_levels_per_m.size)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the cached autocorrelations."""
+        return int(sum(a.nbytes for a in self._cache.values() if isinstance(a, np.ndarray)))
+
+    def transmission_spectrum(self, gamma_per_m: float) -> np.ndarray:
+        """:math:`T_\\gamma` on the zero-padded FFT grid (complex64, FFT order), m^2.
+
+        :math:`T(\\mathbf G_{pq}) = \\Delta_x\\Delta_y\\,\\mathrm{fft2}(t, M)[p, q]` with
+        :math:`\\mathbf G_{pq} = 2\\pi(f_x, f_y)`, ``f = fftfreq(M, pitch)``.
+        """
+        fld = self.field
+        t = (fld.weights * np.exp(-1j * gamma_per_m * fld.heights_m)).astype(np.complex64)
+        spec = _fft.fft2(t, s=self.fft_shape)
+        spec *= np.float32(fld.pitch_x_m * fld.pitch_y_m)
+        return spec
+
+    def autocorrelation(self, j: int) -> np.ndarray:
+        """Half-plane autocorrelation :math:`\\mathcal A_{\\gamma_j}` (complex64), m^4.
+
+        Returned as ``ihfft2(|T|^2)``: shape ``(My, Mx // 2 + 1)``, lags in FFT order along
+        the rows, non-negative lags along the columns (the other half is its conjugate
+        mirror). ``hfft2`` of it, times a real even coherence function, gives the smoothed
+        lobe on the FFT grid (Eq. 44).
+        """
+        cached = self._cache.get(j)
+        if cached is not None:
+            return cached
+        spec = self.transmission_spectrum(float(self.gamma_levels_per_m[j]))
+        power = (spec.real * spec.real + spec.imag * spec.imag).astype(np.float32)
+        acorr = _fft.ihfft2(power).astype(np.complex64)
+        if self.keep:
+            self._cache[j] = acorr
+        return acorr
+
+    def lag_radius(self, *, stretch: bool = True) -> np.ndarray:
+        """:math:`|\\Omega'\\times\\mathbf d|` on the half-plane lag grid, metres (float32).
+
+        The separation seen from the source: components along the plane of incidence are
+        foreshortened by :math:`\\cos\\theta_i` (physics.md Sec. 2).
+        """
+        my, mx = self.fft_shape
+        dy = _fft.fftfreq(my, 1.0 / (my * self.field.pitch_y_m))[:, None]
+        dx = (np.arange(mx // 2 + 1) * self.field.pitch_x_m)[None, :]
+        cphi, sphi = math.cos(self.phi_i_rad), math.sin(self.phi_i_rad)
+        along = dx * cphi + dy * sphi
+        across = -dx * sphi + dy * cphi
+        ci = math.cos(self.theta_i_rad) if stretch else 1.0
+        return np.sqrt((ci * along) ** 2 + across**2).astype(np.float32)
+
+    def coherent_mean(self, gamma_per_m: Any) -> np.ndarray:
+        """:math:`\\langle e^{-i\\gamma h}\\rangle_{w^2}`: the specular (coherent) field factor.
+
+        Its squared modulus is the fraction of the reflected power in the specular direction
+        (:math:`e^{-\\gamma^2\\sigma^2}` for Gaussian heights).
+        """
+        fld = self.field
+        w2 = (fld.weights**2).ravel()
+        h = fld.heights_m.ravel()
+        g = np.atleast_1d(np.asarray(gamma_per_m, dtype=float)).ravel()
+        total = w2.sum()
+        out = np.empty(g.size, dtype=complex)
+        for n, gi in enumerate(g):
+            key = ("coherent_mean", float(gi))
+            value = self._cache.get(key)  # type: ignore[call-overload]
+            if value is None:
+                value = complex(np.dot(np.exp(-1j * gi * h), w2) / total)
+                self._cache[key] = value  # type: ignore[index]
+            out[n] = value
+        return out.reshape(np.shape(gamma_per_m))
