@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _fft
+from . import _fft, _kernels
 from .errors import SamplingWarning, ScatterkitValueError
 from .heightmap import HeightMap
 from .response import FrequencyResponse
@@ -235,23 +235,19 @@ def _coherence_table(kernel: str) -> tuple[np.ndarray, float]:
 _TABLES: dict[tuple[str, str], tuple[np.ndarray, float]] = {}
 
 
-def _coherence_on_lags(kernel: str, b: np.ndarray) -> np.ndarray:
-    """mu(b) on the lag grid by linear interpolation in a fine table (float32).
+def _coherence_on_lags(kernel: str, radius: np.ndarray, scale: float) -> np.ndarray:
+    """mu(scale * radius) on the lag grid by linear interpolation in a fine table (float32).
 
     Beyond the table (b > 400, where |mu| < 2e-5) the closed form is used.
     """
     from .source import coherence_function
 
     table, step = _coherence_table(kernel)
-    pos = b * np.float32(1.0 / step)
-    far = pos >= table.size - 1
-    np.minimum(pos, np.float32(table.size - 2), out=pos)
-    i0 = pos.astype(np.int32)
-    frac = pos - i0
-    out = table[i0]
-    out += frac * (table[i0 + 1] - out)
-    if far.any():
-        out[far] = coherence_function(b[far], method=kernel)
+    out = _kernels.tabulated(radius, scale, table, step)
+    b_max = step * (table.size - 2)
+    if float(radius.max()) * scale > b_max:
+        far = radius * np.float32(scale) > b_max
+        out[far] = coherence_function(radius[far] * scale, method=kernel)
     return out
 
 
@@ -317,24 +313,26 @@ def _evaluate_levels(
         bgamma = np.float32(k) * (np.float32(cos_i) + np.sqrt(np.clip(1.0 - br2, 0.0, None)))
         pos = (bgamma - np.float32(g0)) / np.float32(dg)
         j1 = np.floor(pos)
-        lw = _lagrange4(pos - j1).astype(np.float32)  # (4, box)
+        lw = np.ascontiguousarray(_lagrange4(pos - j1), dtype=np.float32)  # (4, box)
         j1 = j1.astype(np.int32)
         j1[~inside] = -10  # no level contributes outside the disk
         mu = None
         if lag_radius is not None:
-            mu = _coherence_on_lags(kernel, np.float32(k * ratio) * lag_radius)
+            mu = _coherence_on_lags(kernel, lag_radius, k * ratio)
         lo = max(int(j1[inside].min()) - 1, 0)
         hi = min(int(j1[inside].max()) + 2, n_levels - 1)
         combined = np.zeros(inside.shape, dtype=np.float32)
-        index = np.ix_(rows, cols)
+        scratch = None
         for j in range(lo, hi + 1):
             acorr = resp.autocorrelation(j)
-            spec = acorr if mu is None else acorr * mu
-            smooth = _fft.hfft2(spec, s=(my, mx))[index]
-            off = j - j1 + 1  # which of the four stencil weights level j takes, 0..3
-            for n in range(4):
-                hit = off == n
-                combined[hit] += lw[n][hit] * smooth[hit]
+            if mu is None:
+                spec = acorr
+            else:
+                if scratch is None:
+                    scratch = np.empty_like(acorr)
+                spec = _kernels.scale_by_coherence(acorr, mu, scratch)
+            smooth = _fft.hfft2(spec, s=(my, mx))
+            _kernels.accumulate_level(combined, smooth, rows, cols, j1, lw, j)
             if progress is not None:
                 progress()
         np.maximum(combined, 0.0, out=combined)  # round-off and interpolation undershoot
