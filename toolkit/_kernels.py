@@ -39,13 +39,15 @@ try:  # pragma: no cover - exercised through the public functions
     @numba.njit(parallel=True, cache=True, fastmath=False)
     def _table_numba(radius, scale, table, inv_step, out):
         n0, n1 = radius.shape
-        last = table.size - 2
+        top = table.size - 1
         for a in numba.prange(n0):
             for b in range(n1):
                 pos = radius[a, b] * scale * inv_step
-                if pos >= last:
-                    pos = last
+                if pos > top:
+                    pos = top
                 i = int(pos)
+                if i > top - 1:
+                    i = top - 1
                 t = pos - i
                 out[a, b] = table[i] + t * (table[i + 1] - table[i])
 
@@ -101,13 +103,13 @@ def scale_by_coherence(acorr: np.ndarray, mu: np.ndarray, out: np.ndarray) -> np
 def tabulated(radius: np.ndarray, scale: float, table: np.ndarray, step: float) -> np.ndarray:
     """Linear interpolation of ``table`` (sampled every ``step``) at ``scale * radius``.
 
-    Arguments beyond the table are clamped to its last interval; the caller handles them.
+    Arguments beyond the table are clamped to its last value; the caller handles them.
     """
     out = np.empty(radius.shape, dtype=np.float32)
     if HAVE_NUMBA:
         _table_numba(radius, np.float32(scale), table, np.float32(1.0 / step), out)
     else:  # pragma: no cover
-        pos = np.minimum(radius * np.float32(scale / step), np.float32(table.size - 2))
-        i0 = pos.astype(np.int32)
+        pos = np.minimum(radius * np.float32(scale / step), np.float32(table.size - 1))
+        i0 = np.minimum(pos.astype(np.int32), table.size - 2)
         out[...] = table[i0] + (pos - i0) * (table[i0 + 1] - table[i0])
     return out
