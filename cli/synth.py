@@ -29,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "(--corr-length ALONG,ACROSS, --angle), polished (ABC PSD, "
                                    "--rms, --corr-length = corner length), grating (--period, "
                                    "--amplitude, --angle), scratched (--depth, --width, "
-                                   "--density, optional --rms roughness).")
+                                   "--density, optional --rms and --corr-length of a fine roughness).")
     p.add_argument("kind", choices=KINDS)
     p.add_argument("-o", "--output", required=True, help="output file (.x3p, .sdf, .tif, .npz)")
     p.add_argument("--shape", type=_shape, default=(512, 512), metavar="ROWSxCOLS")
@@ -81,9 +81,10 @@ def make_surface(args: argparse.Namespace):
         _need(args, "period", "amplitude")
         return synth.sinusoidal_grating(shape, pitch, args.period, args.amplitude, angle)
     _need(args, "depth", "width", "density")
+    rough_corr = args.corr_length[0] if args.corr_length else None
     return synth.scratched_surface(shape, pitch, args.depth, args.width, args.density * 1e3,
                                    angle_rad=angle, roughness_rms_m=args.rms or 0.0,
-                                   seed=args.seed)
+                                   roughness_correlation_length_m=rough_corr, seed=args.seed)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -90,7 +90,10 @@ def _float32_values(values: bytes | Sequence[float]) -> np.ndarray:
         data = np.frombuffer(values, dtype="<f4")
     else:
         data = np.asarray(values, dtype=np.float32)
-    return data.astype(str).astype(np.float64)
+    # format_float_positional(unique=True) is Dragon4's shortest repr and, unlike astype(str),
+    # does not depend on numpy's print options (colour-science switches them to legacy mode)
+    return np.array([float(np.format_float_positional(v, unique=True)) for v in data],
+                    dtype=np.float64)
 
 
 def _tabulated(wavelength_um: np.ndarray, values: np.ndarray) -> _UmEvaluator:

@@ -1,0 +1,67 @@
+"""Error of the fast BRDF route against the exact evaluation on the benchmark surfaces.
+
+The exact method computes, for every (wavelength, direction), the autocorrelation at the exact
+gamma and the direct Fourier sum at the exact G0; it costs two full-size FFTs per point, so it
+is run on a random subset of directions of the 1024 x 1024 benchmark case (rho = 8 mm,
+s = 30 cm, theta_i = 30 deg) and on a near-coherent source. Prints the relative L1 error over
+the subset, and its maximum relative to the lobe peak.
+
+Run: ``python benchmarks/bench_brdf_accuracy.py [--size 1024] [--points 60]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+
+import numpy as np
+
+from scatterkit import synth
+from scatterkit.lobe import _auto_pad, evaluate
+from scatterkit.materials import Material
+from scatterkit.response import FrequencyResponse
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--size", type=int, default=1024)
+    parser.add_argument("--points", type=int, default=60)
+    args = parser.parse_args()
+    warnings.simplefilter("ignore")
+    n = args.size
+    wl = np.array([385e-9, 550e-9, 725e-9])
+    eps = Material.resolve("aluminium").permittivity(wl)
+    rng = np.random.default_rng(0)
+    for name, rms, corr in (("polished", 5e-9, 1e-6), ("rough", 0.2e-6, 2e-6)):
+        hm = synth.gaussian_random_surface((n, n), 0.1e-6, rms, corr, seed=1)
+        for ratio in (8e-3 / 0.3, 2e-4):
+            pad = _auto_pad(hm.shape, hm.pitch_m, ratio, wl.max())
+            resp = FrequencyResponse.compute(hm, theta_i_rad=math.radians(30),
+                                             wavelength_range_m=(wl.min(), wl.max()), pad=pad)
+            # half the points near the specular lobe, half anywhere in the hemisphere
+            k = args.points // 2
+            r = np.sqrt(rng.uniform(0, 1, k)) * 0.95
+            t = rng.uniform(0, 2 * np.pi, k)
+            near = np.stack([-0.5 + 0.3 * rng.normal(size=k) * 0.3, 0.1 * rng.normal(size=k)])
+            ex = np.concatenate([r * np.cos(t), near[0]])
+            ey = np.concatenate([r * np.sin(t), near[1]])
+            t0 = time.perf_counter()
+            fast = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
+                            eps=eps).brdf
+            t_fast = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            exact = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
+                             eps=eps, method="exact").brdf
+            t_exact = time.perf_counter() - t0
+            ok = np.isfinite(exact)
+            l1 = np.sum(np.abs(fast[ok] - exact[ok])) / np.sum(exact[ok])
+            worst = np.max(np.abs(fast[ok] - exact[ok])) / np.max(exact[ok])
+            print(f"{name:8s} rho/s {ratio:.2e} pad {pad:.0f} levels {resp.n_levels:3d}: "
+                  f"L1 {100 * l1:.3f} %, max {100 * worst:.3f} % of peak "
+                  f"({ok.sum()} points; fast {t_fast:.1f} s, exact {t_exact:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

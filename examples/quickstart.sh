@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# The main job on built-in example data: make a polished and a scratched surface, describe them,
+# and compute their coherence-dependent BRDF lobes under a small lamp (rho = 8 mm at 30 cm).
+# Usage: bash examples/quickstart.sh [OUTPUT_DIR]   (default: out/)
+set -euo pipefail
+out="${1:-out}"
+mkdir -p "$out"
+
+scatterkit synth polished --shape 1024 --pitch 0.1um --rms 5nm -o "$out/polished.x3p"
+scatterkit info "$out/polished.x3p"
+scatterkit convert "$out/polished.x3p" "$out/polished.tif" -q
+scatterkit brdf "$out/polished.tif" --source-radius 8mm --source-distance 30cm --theta-i 30 \
+    --resolution 128 -o "$out/polished_lobe.nc" --plot "$out/polished_lobe.png"
+
+scatterkit synth scratched --shape 512 --pitch 0.1um --depth 80nm --width 1.5um --density 120 \
+    --rms 3nm --corr-length 0.5um --angle 90 -o "$out/scratched.sdf"
+scatterkit brdf "$out/scratched.sdf" --source-radius 8mm --source-distance 10cm --theta-i 30 \
+    --material aluminium --resolution 128 -o "$out/scratched_lobe.nc" \
+    --plot "$out/scratched_lobe.png"
+echo "results in $out/"
