@@ -230,6 +230,25 @@ def _rr_closed_form(theta_i, ex, ey, lam, sigma, ell, eps):
     return 16 * math.pi**2 / lam**4 * math.cos(theta_i) * ez * qb * psd
 
 
+def test_rayleigh_rice_reference_matches_scatmech():
+    # the reference used below against NIST SCATMECH's Microroughness_BRDF_Model (natural light,
+    # polarisation-blind: half the squared Frobenius norm of its Jones BRDF), lengths in um
+    brdf = pytest.importorskip("pySCATMECH.brdf")
+    model = brdf.BRDF_Model("Microroughness_BRDF_Model", psd="Gaussian_PSD_Function")
+    model.setParameters({"lambda": 0.5, "substrate": "(0.958,6.69)", "psd.sigma": 0.004,
+                         "psd.length": 0.25})
+    th = math.radians(30)
+    for to_deg, po_deg in ((10, 0), (40, 30), (60, 150), (75, -90)):
+        to, po = math.radians(to_deg), math.radians(po_deg)
+        jones = np.asarray(model.JonesBRDF(th, to, po))
+        scatmech = 0.5 * float(np.sum(np.abs(jones) ** 2))
+        # the same direction in the map frame: azimuth po from the mirror half-plane (-x)
+        ex, ey = -math.sin(to) * math.cos(po), -math.sin(to) * math.sin(po)
+        ours = _rr_closed_form(th, np.array([ex]), np.array([ey]), 0.5e-6, 4e-9, 0.25e-6,
+                               EPS_AL)[0]
+        assert ours == pytest.approx(scatmech, rel=1e-6), (to_deg, po_deg)
+
+
 @pytest.mark.slow
 def test_smooth_gaussian_surfaces_reduce_to_rayleigh_rice():
     lam, sigma, ell, th = 0.5e-6, 4e-9, 0.25e-6, math.radians(30)
