@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 from scatterkit import _fft, synth
-from scatterkit.lobe import _auto_pad, brdf, evaluate
+from scatterkit.lobe import _auto_refine, brdf, evaluate
 from scatterkit.response import FrequencyResponse
 from scatterkit.source import NaturalSource
 
@@ -49,15 +49,13 @@ def _fft_unit_times(shape: tuple[int, int]) -> tuple[float, float]:
 
 
 def run_case(name: str, hm, src: NaturalSource, src2: NaturalSource, resolution: int) -> None:
-    wl_range = (380e-9, 730e-9)
     t0 = time.perf_counter()
     ds = brdf(hm, src, material="aluminium", resolution=resolution)
     t_full = time.perf_counter() - t0
-    pad = _auto_pad(hm.shape, hm.pitch_m, src.ratio, wl_range[1])
     t0 = time.perf_counter()
     resp = FrequencyResponse.compute(hm, theta_i_rad=src.theta_i_rad,
                                      wavelength_range_m=(float(ds.wavelength.min()),
-                                                         float(ds.wavelength.max())), pad=pad)
+                                                         float(ds.wavelength.max())))
     t_pre = time.perf_counter() - t0
     u = ds.u.values
     uu, vv = np.meshgrid(u, u)
@@ -66,12 +64,14 @@ def run_case(name: str, hm, src: NaturalSource, src2: NaturalSource, resolution:
     lobe = evaluate(resp, source_ratio=src2.ratio, wavelengths_m=ds.wavelength.values,
                     directions=(uu.ravel(), vv.ravel()), eps=eps)
     t_new = time.perf_counter() - t0
-    t_fft, t_hfft = _fft_unit_times(resp.fft_shape)
+    refine = _auto_refine(resp, src2.ratio, float(ds.wavelength.max()), "ball")
+    t_fft, _ = _fft_unit_times(resp.fft_shape)
+    _, t_hfft = _fft_unit_times(tuple(refine * m for m in resp.fft_shape))
     n_pairs = _pairs(resp, ds.wavelength.values)
     unavoidable = resp.n_levels * t_fft + n_pairs * t_hfft
     print(f"--- {name}: {hm.shape[0]}x{hm.shape[1]}, sigma {resp.field.sigma_m * 1e9:.3g} nm, "
           f"FFT {resp.fft_shape}, {resp.n_levels} gamma levels, {n_pairs} (wavelength, level) "
-          f"pairs, cache {resp.nbytes / 2**30:.2f} GiB")
+          f"pairs, smoothing grid x{refine}, cache {resp.nbytes / 2**30:.2f} GiB")
     print(f"    one call (read-to-Dataset)     {t_full:7.2f} s")
     print(f"    precompute (source-independent) {t_pre:7.2f} s")
     print(f"    new source on precomputed part {t_new:7.2f} s")

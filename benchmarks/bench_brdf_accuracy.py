@@ -19,7 +19,7 @@ import warnings
 import numpy as np
 
 from scatterkit import synth
-from scatterkit.lobe import _auto_pad, evaluate
+from scatterkit.lobe import _auto_refine, evaluate
 from scatterkit.materials import Material
 from scatterkit.response import FrequencyResponse
 
@@ -28,18 +28,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--size", type=int, default=1024)
     parser.add_argument("--points", type=int, default=60)
+    parser.add_argument("--case", choices=("polished", "rough", "both"), default="both")
+    parser.add_argument("--refine", type=int, default=None, help="override the automatic choice")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     n = args.size
     wl = np.array([385e-9, 550e-9, 725e-9])
     eps = Material.resolve("aluminium").permittivity(wl)
     rng = np.random.default_rng(0)
-    for name, rms, corr in (("polished", 5e-9, 1e-6), ("rough", 0.2e-6, 2e-6)):
+    cases = [c for c in (("polished", 5e-9, 1e-6), ("rough", 0.2e-6, 2e-6))
+             if args.case in (c[0], "both")]
+    for name, rms, corr in cases:
         hm = synth.gaussian_random_surface((n, n), 0.1e-6, rms, corr, seed=1)
         for ratio in (8e-3 / 0.3, 2e-4):
-            pad = _auto_pad(hm.shape, hm.pitch_m, ratio, wl.max())
             resp = FrequencyResponse.compute(hm, theta_i_rad=math.radians(30),
-                                             wavelength_range_m=(wl.min(), wl.max()), pad=pad)
+                                             wavelength_range_m=(wl.min(), wl.max()))
+            refine = args.refine or _auto_refine(resp, ratio, wl.max(), "ball")
             # half the points near the specular lobe, half anywhere in the hemisphere
             k = args.points // 2
             r = np.sqrt(rng.uniform(0, 1, k)) * 0.95
@@ -49,7 +53,7 @@ def main() -> None:
             ey = np.concatenate([r * np.sin(t), near[1]])
             t0 = time.perf_counter()
             fast = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
-                            eps=eps).brdf
+                            eps=eps, refine=refine).brdf
             t_fast = time.perf_counter() - t0
             t0 = time.perf_counter()
             exact = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
@@ -58,7 +62,7 @@ def main() -> None:
             ok = np.isfinite(exact)
             l1 = np.sum(np.abs(fast[ok] - exact[ok])) / np.sum(exact[ok])
             worst = np.max(np.abs(fast[ok] - exact[ok])) / np.max(exact[ok])
-            print(f"{name:8s} rho/s {ratio:.2e} pad {pad:.0f} levels {resp.n_levels:3d}: "
+            print(f"{name:8s} rho/s {ratio:.2e} refine {refine} levels {resp.n_levels:3d}: "
                   f"L1 {100 * l1:.3f} %, max {100 * worst:.3f} % of peak "
                   f"({ok.sum()} points; fast {t_fast:.1f} s, exact {t_exact:.1f} s)")
 

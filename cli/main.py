@@ -20,6 +20,8 @@ COMMANDS: dict[str, str] = {
     "brdf": "brdf",
     "validate": "validate",
     "flatland": "flatland",
+    "view": "view",
+    "plot": "plot",
 }
 
 

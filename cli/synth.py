@@ -29,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "(--corr-length ALONG,ACROSS, --angle), polished (ABC PSD, "
                                    "--rms, --corr-length = corner length), grating (--period, "
                                    "--amplitude, --angle), scratched (--depth, --width, "
-                                   "--density, optional --rms and --corr-length of a fine roughness).")
+                                   "--density, optional --rms and --corr-length of a fine "
+                                   "roughness).")
     p.add_argument("kind", choices=KINDS)
     p.add_argument("-o", "--output", required=True, help="output file (.x3p, .sdf, .tif, .npz)")
     p.add_argument("--shape", type=_shape, default=(512, 512), metavar="ROWSxCOLS")

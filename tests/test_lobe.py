@@ -287,7 +287,7 @@ def test_coherent_speckle_contrast_is_one_and_a_source_lowers_it():
         hm = synth.gaussian_random_surface((512, 512), 0.1e-6, 0.3e-6, 3e-6, seed=seed)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", SamplingWarning)
-            resp = _response(hm, 0, pad=4)  # coherent speckle needs the 4x grid (_auto_pad)
+            resp = _response(hm, 0)  # coherent: evaluate() picks the finer smoothing grid
         for ratio in contrast:
             f = evaluate(resp, source_ratio=ratio, wavelengths_m=[0.5e-6],
                          directions=(uu.ravel(), vv.ravel()), eps=EPS_AL).brdf[0]
@@ -316,16 +316,18 @@ def test_energy_splits_into_specular_and_diffuse_parts():
 
 
 # -- fast route against brute force (oracle 16) -----------------------------------------------
-@pytest.mark.parametrize(("rms", "ratio", "pad", "bound"), [
-    (0.03e-6, 0.0, 4, 0.006),
-    (0.03e-6, 0.2, 2, 0.008),
-    (0.1e-6, 0.05, 4, 0.012),
-    (5e-9, 0.05, 4, 0.005),
+@pytest.mark.parametrize(("rms", "ratio", "bound"), [
+    (0.03e-6, 0.0, 0.006),
+    (0.03e-6, 0.2, 0.008),
+    (0.1e-6, 0.05, 0.012),
+    (5e-9, 0.05, 0.005),
+    (5e-9, 0.6, 0.005),
 ])
-def test_fast_route_agrees_with_exact_evaluation(rms, ratio, pad, bound):
-    # bounds: the measured error (0.2 %, 0.4 %, 0.6 %, 0.2 %) with a 2x margin for seeds
+def test_fast_route_agrees_with_exact_evaluation(rms, ratio, bound):
+    # bounds: the measured error (0.2 %, 0.4 %, 0.6 %, 0.2 %, <0.1 %) with a 2x margin;
+    # the first four use the finer smoothing grid, the last (a wide kernel) the stored one
     hm = synth.gaussian_random_surface((48, 48), 0.1e-6, rms, 0.6e-6, seed=1)
-    resp = _response(hm, 30, wl=(0.4e-6, 0.7e-6), pad=pad)
+    resp = _response(hm, 30, wl=(0.4e-6, 0.7e-6))
     rng = np.random.default_rng(0)
     ex, ey = rng.uniform(-0.8, 0.8, 150), rng.uniform(-0.8, 0.8, 150)
     wl = [0.4e-6, 0.55e-6, 0.7e-6]

@@ -276,6 +276,7 @@ def _evaluate_levels(
     model: str,
     progress: Any = None,
     interpolation: str = "cubic",
+    refine: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     r"""Fast route: for each wavelength, the lobe on the FFT grid combined over gamma levels.
 
@@ -284,9 +285,15 @@ def _evaluate_levels(
     whose cubic stencil covers them are combined with Lagrange weights into one grid (a box
     around the propagating disk), which is integrated over the hemisphere (albedo) and
     interpolated at the requested directions.
+
+    ``refine = 2`` evaluates the smoothed lobes on a grid twice as fine (zero-padding the lag
+    domain of :math:`\mathcal A_j\mu` only): the lobe is critically sampled on the stored
+    grid, so when the coherence radius is not much smaller than the patch the interpolation
+    to arbitrary directions needs it.
     """
     fld = resp.field
-    my, mx = resp.fft_shape
+    cmy, cmx = resp.fft_shape
+    my, mx = refine * cmy, refine * cmx
     theta_i = resp.theta_i_rad
     cos_i = math.cos(theta_i)
     omega_t, u_hat, v_hat = _frame(theta_i, resp.phi_i_rad)
@@ -323,6 +330,7 @@ def _evaluate_levels(
         hi = min(int(j1[inside].max()) + 2, n_levels - 1)
         combined = np.zeros(inside.shape, dtype=np.float32)
         scratch = None
+        big = None if refine == 1 else np.zeros((my, mx // 2 + 1), dtype=np.complex64)
         for j in range(lo, hi + 1):
             acorr = resp.autocorrelation(j)
             if mu is None:
@@ -331,6 +339,11 @@ def _evaluate_levels(
                 if scratch is None:
                     scratch = np.empty_like(acorr)
                 spec = _kernels.scale_by_coherence(acorr, mu, scratch)
+            if big is not None:  # embed the lags in a larger box: a finer frequency grid
+                half = cmy // 2
+                big[:half, : cmx // 2 + 1] = spec[:half]
+                big[my - (cmy - half):, : cmx // 2 + 1] = spec[half:]
+                spec = big
             smooth = _fft.hfft2(spec, s=(my, mx))
             _kernels.accumulate_level(combined, smooth, rows, cols, j1, lw, j)
             if progress is not None:
@@ -376,10 +389,11 @@ def _evaluate_exact(
     model: str,
     progress: Any = None,
     interpolation: str = "cubic",
+    refine: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     from .source import coherence_function
 
-    del interpolation  # exact: no interpolation
+    del interpolation, refine  # exact: no grid, no interpolation
     fld = resp.field
     my, mx = resp.fft_shape
     n_work = wavelengths_m.size * ex.size * my * mx
@@ -438,6 +452,7 @@ def evaluate(
     model: str = "rr",
     method: str = "levels",
     interpolation: str = "cubic",
+    refine: int | None = None,
     progress: Any = None,
 ) -> Lobe:
     """Evaluate the BRDF of a prepared patch for one source at a list of directions.
@@ -462,6 +477,10 @@ def evaluate(
         Evaluation route (:data:`BRDF_METHODS`).
     interpolation : {"cubic", "linear"}
         Interpolation of the smoothed lobe from the FFT grid to the directions.
+    refine : {1, 2}, optional
+        Evaluate the smoothed lobe on a twice finer grid (4x the FFT work). Default: 2 when the
+        source kernel spans fewer than :data:`REFINE_BELOW_BINS` bins of a twice-padded grid
+        at the longest wavelength (see :func:`_evaluate_levels`).
 
     Returns
     -------
@@ -487,10 +506,14 @@ def evaluate(
     ex = np.asarray(directions[0], dtype=float).ravel()
     ey = np.asarray(directions[1], dtype=float).ravel()
     eps_arr = np.broadcast_to(np.asarray(eps, dtype=complex), wl.shape)
+    if refine is None:
+        refine = _auto_refine(response, ratio, float(wl.max()), kernel)
+    if refine not in (1, 2):
+        raise ScatterkitValueError(f"refine must be 1 or 2, got {refine!r}")
     t0 = time.perf_counter()
     values, albedo = BRDF_METHODS[method](
         response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
-        model=model, progress=progress, interpolation=interpolation,
+        model=model, progress=progress, interpolation=interpolation, refine=refine,
     )
     from .polarization import fresnel_reflectance
 
@@ -499,6 +522,25 @@ def evaluate(
     spec = fresnel_reflectance(response.theta_i_rad, eps_arr) * np.abs(coh) ** 2
     return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0)
+
+
+#: The finer smoothing grid is used when the source kernel's radius spans fewer than this many
+#: bins of the stored (twice-padded) grid at the longest wavelength: its sharp edge is then
+#: under-sampled for the cubic interpolation (relative L1 error 2.9 % at 3.8 bins, 0.14 % at
+#: 5.6 bins, 0.05 % at 11 bins; 0.2 % or less with the finer grid; bench_brdf_accuracy.py).
+REFINE_BELOW_BINS = 6.0
+
+
+def _auto_refine(resp: FrequencyResponse, ratio: float, wavelength_max_m: float,
+                 kernel: str) -> int:
+    del kernel  # both kernels have a sharp edge
+    rows, cols = resp.field.heights_m.shape
+    pad = min(resp.fft_shape[0] / rows, resp.fft_shape[1] / cols)
+    if pad >= 3.5:
+        return 1  # the stored grid is already oversampled
+    span = min(resp.fft_shape[1] * resp.field.pitch_x_m, resp.fft_shape[0] * resp.field.pitch_y_m)
+    kernel_bins = ratio * span / wavelength_max_m
+    return 2 if kernel_bins < REFINE_BELOW_BINS else 1
 
 
 def check_patch_vs_coherence(hm_size_m: tuple[float, float], coherence_radius_m: float) -> None:
@@ -515,19 +557,6 @@ def check_patch_vs_coherence(hm_size_m: tuple[float, float], coherence_radius_m:
 
 
 # -- the one-call API: scatterkit.brdf -------------------------------------------------------
-def _auto_pad(shape: tuple[int, int], pitch: tuple[float, float], ratio: float,
-              wavelength_max_m: float) -> float:
-    """Zero padding that keeps the grid-to-direction interpolation within budget.
-
-    Near the coherent limit the lobe is speckle on the scale of the FFT grid and the cubic
-    interpolation needs a four-times-padded grid; once the source kernel spans a few bins of
-    the two-times grid the lobe is smooth there and twice is enough.
-    """
-    size = min(shape[1] * pitch[0], shape[0] * pitch[1])
-    kernel_bins = ratio * 2.0 * size / wavelength_max_m
-    return 2.0 if kernel_bins >= 2.0 else 4.0
-
-
 def _sha256(path: str | None) -> str:
     import hashlib
     from pathlib import Path
@@ -636,11 +665,10 @@ def brdf(
     d_c = float(source.coherence_radius(550e-9))
     check_patch_vs_coherence(surface.size_m, d_c)
     if response is None:
-        pad = _auto_pad(surface.shape, surface.pitch_m, ratio, float(wl.max()))
         response = FrequencyResponse.compute(
             surface, theta_i_rad=theta_i, phi_i_rad=phi_i,
             wavelength_range_m=(float(wl.min()), float(wl.max())), window=window, rtol=rtol,
-            pad=pad, precompute=False,
+            precompute=False,
         )
     elif (abs(response.theta_i_rad - theta_i) > 1e-12 or abs(response.phi_i_rad - phi_i) > 1e-12):
         raise ScatterkitValueError(
