@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 from scatterkit import _fft, synth
-from scatterkit.lobe import _auto_refine, brdf, evaluate
+from scatterkit.lobe import _auto_refine, brdf, evaluate, level_pairs
 from scatterkit.response import FrequencyResponse
 from scatterkit.source import NaturalSource
 
@@ -67,7 +67,7 @@ def run_case(name: str, hm, src: NaturalSource, src2: NaturalSource, resolution:
     refine = _auto_refine(resp, src2.ratio, float(ds.wavelength.max()), "ball")
     t_fft, _ = _fft_unit_times(resp.fft_shape)
     _, t_hfft = _fft_unit_times(tuple(refine * m for m in resp.fft_shape))
-    n_pairs = _pairs(resp, ds.wavelength.values)
+    n_pairs = int(level_pairs(resp, ds.wavelength.values).sum())
     unavoidable = resp.n_levels * t_fft + n_pairs * t_hfft
     print(f"--- {name}: {hm.shape[0]}x{hm.shape[1]}, sigma {resp.field.sigma_m * 1e9:.3g} nm, "
           f"FFT {resp.fft_shape}, {resp.n_levels} gamma levels, {n_pairs} (wavelength, level) "
@@ -83,18 +83,6 @@ def run_case(name: str, hm, src: NaturalSource, src2: NaturalSource, resolution:
           f"specular {float(ds.albedo_specular.interp(wavelength=550e-9)):.4f}; "
           f"peak RSS so far {_peak_rss_gb():.2f} GiB")
     del lobe
-
-
-def _pairs(resp: FrequencyResponse, wl: np.ndarray) -> int:
-    ci = math.cos(resp.theta_i_rad)
-    g0, dg = resp.gamma_levels_per_m[0], resp.gamma_step_per_m
-    total = 0
-    for lam in wl:
-        k = 2 * math.pi / lam
-        lo = math.floor((k * ci - g0) / dg) - 1
-        hi = math.floor((k * (ci + 1) - g0) / dg) + 2
-        total += min(hi, resp.n_levels - 1) - max(lo, 0) + 1
-    return total
 
 
 def main() -> None:

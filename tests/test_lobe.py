@@ -521,3 +521,17 @@ def test_small_patch_against_coherence_radius_warns():
     src = NaturalSource(1e-3, 1.0)  # d_c = 0.715 * 0.55 um * 1000 = 393 um >> 8 um
     with pytest.warns(SamplingWarning, match="coherence radii"):
         scatterkit.brdf(hm, src, material=AL, wavelengths=550e-9, resolution=16)
+
+
+def test_level_pairs_counts_the_ffts_the_fast_route_makes():
+    from scatterkit.lobe import level_pairs
+
+    hm = synth.gaussian_random_surface((32, 32), 0.1e-6, 0.05e-6, 0.5e-6, seed=0)
+    resp = _response(hm, 30, wl=(0.4e-6, 0.7e-6))
+    wl = np.array([0.4e-6, 0.55e-6, 0.7e-6])
+    calls = []
+    u, v = direction_grid(24)
+    uu, vv = np.meshgrid(u, v)
+    evaluate(resp, source_ratio=0.05, wavelengths_m=wl, directions=(uu.ravel(), vv.ravel()),
+             eps=EPS_AL, progress=lambda: calls.append(1))
+    assert len(calls) == int(level_pairs(resp, wl).sum())

@@ -60,6 +60,7 @@ __all__ = [
     "brdf",
     "direction_grid",
     "evaluate",
+    "level_pairs",
     "lobe_summary",
 ]
 
@@ -317,17 +318,19 @@ def _evaluate_levels(
         bex = (lam * fx - omega_t[0])[None, :].astype(np.float32)
         br2 = bex * bex + bey * bey
         inside = br2 < 1.0
-        bgamma = np.float32(k) * (np.float32(cos_i) + np.sqrt(np.clip(1.0 - br2, 0.0, None)))
-        pos = (bgamma - np.float32(g0)) / np.float32(dg)
-        j1 = np.floor(pos)
+        bgamma = k * (cos_i + np.sqrt(np.clip(1.0 - br2.astype(float), 0.0, None)))
+        pos = (bgamma - g0) / dg
+        # the stencil base of every bin, within the range the wavelength needs (level_pairs)
+        base_lo = max(math.floor((k * cos_i - g0) / dg), 1)
+        base_hi = min(math.floor((k * (cos_i + 1.0) - g0) / dg), n_levels - 3)
+        j1 = np.clip(np.floor(pos), base_lo, base_hi)
         lw = np.ascontiguousarray(_lagrange4(pos - j1), dtype=np.float32)  # (4, box)
         j1 = j1.astype(np.int32)
         j1[~inside] = -10  # no level contributes outside the disk
         mu = None
         if lag_radius is not None:
             mu = _coherence_on_lags(kernel, lag_radius, k * ratio)
-        lo = max(int(j1[inside].min()) - 1, 0)
-        hi = min(int(j1[inside].max()) + 2, n_levels - 1)
+        lo, hi = base_lo - 1, base_hi + 2
         combined = np.zeros(inside.shape, dtype=np.float32)
         scratch = None
         big = None if refine == 1 else np.zeros((my, mx // 2 + 1), dtype=np.complex64)
@@ -524,6 +527,21 @@ def evaluate(
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0)
 
 
+def level_pairs(resp: FrequencyResponse, wavelengths_m: Any) -> np.ndarray:
+    """Number of gamma levels (hence Hermitian FFTs) each wavelength needs in the fast route.
+
+    A wavelength's directions span :math:`\\gamma \\in [k\\cos\theta_i, k(1+\\cos\theta_i)]`; each
+    needs the cubic stencil around it.
+    """
+    wl = np.atleast_1d(np.asarray(wavelengths_m, dtype=float))
+    k = 2 * np.pi / wl
+    ci = math.cos(resp.theta_i_rad)
+    g0, dg = float(resp.gamma_levels_per_m[0]), resp.gamma_step_per_m
+    lo = np.maximum(np.floor((k * ci - g0) / dg), 1) - 1
+    hi = np.minimum(np.floor((k * (ci + 1) - g0) / dg), resp.n_levels - 3) + 2
+    return (hi - lo + 1).astype(int)
+
+
 #: The finer smoothing grid is used when the source kernel's radius spans fewer than this many
 #: bins of the stored (twice-padded) grid at the longest wavelength: its sharp edge is then
 #: under-sampled for the cubic interpolation (relative L1 error 2.9 % at 3.8 bins, 0.14 % at
@@ -684,7 +702,7 @@ def brdf(
         ey = np.asarray(directions[1], dtype=float).ravel()
         if ex.shape != ey.shape:
             raise ScatterkitValueError("directions must be two arrays (u, v) of equal length")
-    total = wl.size * min(response.n_levels, 8) if method == "levels" else wl.size
+    total = int(level_pairs(response, wl).sum()) if method == "levels" else wl.size
     tick, stop = _progress_bar(total, progress)
     try:
         lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
