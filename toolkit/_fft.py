@@ -12,7 +12,8 @@ import os
 import numpy as np
 import scipy.fft as _sfft
 
-__all__ = ["WORKERS", "fft2", "fftfreq", "hfft2", "ifft2", "ihfft2", "next_fast_len"]
+__all__ = ["WORKERS", "fft2", "fftfreq", "hfft2", "hfft2_rows", "ifft2", "ihfft2",
+           "next_fast_len"]
 
 #: Worker threads for scipy.fft (-1: all cores).
 WORKERS: int = int(os.environ.get("SCATTERKIT_FFT_WORKERS", "-1"))
@@ -39,3 +40,13 @@ def ihfft2(x: np.ndarray) -> np.ndarray:
 def hfft2(x: np.ndarray, s: tuple[int, int]) -> np.ndarray:
     """Forward FFT of a Hermitian signal given by its half plane ``x``; real output."""
     return _sfft.hfft2(x, s=s, workers=WORKERS)
+
+
+def hfft2_rows(x: np.ndarray, s: tuple[int, int], rows: np.ndarray) -> np.ndarray:
+    """Rows ``rows`` of ``hfft2(x, s)``, computed without the other rows' last-axis transforms.
+
+    ``hfft2`` is a complex FFT along the first axis followed by a Hermitian-to-real FFT along
+    the last; only the second stage is pruned to the requested rows.
+    """
+    stage = _sfft.fft(x, n=s[0], axis=0, workers=WORKERS)
+    return _sfft.hfft(stage[rows], n=s[1], axis=1, workers=WORKERS)

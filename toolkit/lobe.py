@@ -332,6 +332,7 @@ def _evaluate_levels(
             mu = _coherence_on_lags(kernel, lag_radius, k * ratio)
         lo, hi = base_lo - 1, base_hi + 2
         combined = np.zeros(inside.shape, dtype=np.float32)
+        local_rows = np.arange(rows.size)
         scratch = None
         big = None if refine == 1 else np.zeros((my, mx // 2 + 1), dtype=np.complex64)
         for j in range(lo, hi + 1):
@@ -347,8 +348,8 @@ def _evaluate_levels(
                 big[:half, : cmx // 2 + 1] = spec[:half]
                 big[my - (cmy - half):, : cmx // 2 + 1] = spec[half:]
                 spec = big
-            smooth = _fft.hfft2(spec, s=(my, mx))
-            _kernels.accumulate_level(combined, smooth, rows, cols, j1, lw, j)
+            smooth = _fft.hfft2_rows(spec, (my, mx), rows)  # only the box rows are needed
+            _kernels.accumulate_level(combined, smooth, local_rows, cols, j1, lw, j)
             if progress is not None:
                 progress()
         np.maximum(combined, 0.0, out=combined)  # round-off and interpolation undershoot
