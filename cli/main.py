@@ -22,6 +22,8 @@ COMMANDS: dict[str, str] = {
     "flatland": "flatland",
     "view": "view",
     "plot": "plot",
+    "fit": "fit",
+    "simulate-measurement": "simulate",
 }
 
 

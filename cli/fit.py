@@ -1,0 +1,140 @@
+"""``scatterkit fit DATA [DATA ...] --surface SURFACE``: posterior of the source (emcee).
+
+A thin wrapper of :func:`scatterkit.inference.fit`: reads the measured lobes (CSV or the lobe
+netCDF of ``scatterkit brdf``) and the surface, samples the posterior of the source radius and
+distance, writes ``posterior.nc`` (ArviZ InferenceData) and optionally ``summary.json``, a corner
+plot and a posterior-predictive plot, and prints what the data do and do not constrain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+from ._args import add_preprocess_options, add_read_options, length, preprocess, read_surface
+
+
+def _lengths(text: str) -> list[float]:
+    """argparse type: comma-separated signed lengths with units (``0,10cm,-5mm``), metres."""
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        sign = -1.0 if part.startswith("-") else 1.0
+        body = part.lstrip("+-")
+        out.append(0.0 if body.strip("0.") == "" else sign * length(body))
+    return out
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "fit", help="posterior of the source radius and distance from measured lobes (emcee)",
+        description="Sample the posterior of the radius rho and distance s of a natural source "
+                    "from lobes that a known surface scattered (BRDF forward model, emcee). "
+                    "One data set constrains only rho/s; data at known distance offsets "
+                    "constrain rho and s separately.")
+    p.add_argument("data", nargs="+", metavar="DATA",
+                   help="measured lobe: CSV (theta_o_deg,phi_o_deg,value[,sigma] with '# "
+                        "theta_i_deg = ...', '# wavelength_nm = ...' header lines) or a lobe "
+                        "netCDF of 'scatterkit brdf'")
+    p.add_argument("--surface", required=True, help="height-map file of the known surface")
+    add_read_options(p)
+    add_preprocess_options(p)
+    p.add_argument("--material", default="aluminium",
+                   help="material name, CSV wavelength_nm,n,k or a complex index (default "
+                        "aluminium)")
+    p.add_argument("--distance-offsets", type=_lengths, metavar="0,10cm,...",
+                   help="per data set, the known displacement of the source along its line of "
+                        "sight relative to the first data set (s_i = s + offset_i)")
+    p.add_argument("--prior-rho", default="0.1mm:5cm",
+                   help="prior on the source radius: LO:HI (log-uniform, default 0.1mm:5cm), "
+                        "uniform:LO:HI or normal:MEAN,SD")
+    p.add_argument("--prior-s", default="1cm:10m",
+                   help="prior on the source distance (default 1cm:10m, log-uniform)")
+    p.add_argument("--walkers", type=int, default=32, help="emcee walkers (default 32)")
+    p.add_argument("--max-steps", type=int, default=20000, help="step limit (default 20000)")
+    p.add_argument("--check-every", type=int, default=500,
+                   help="steps between autocorrelation checks (default 500)")
+    p.add_argument("--seed", type=int, default=None, help="random seed")
+    p.add_argument("--likelihood", choices=("gaussian", "poisson"), default="gaussian",
+                   help="Gaussian (default) or Poisson (photon counts)")
+    p.add_argument("--noise", choices=("relative", "absolute"), default="relative",
+                   help="noise model where the data carry no sigma column (default relative)")
+    p.add_argument("--calibrated", action="store_true",
+                   help="the values are the absolute BRDF in 1/sr (no free intensity scale)")
+    p.add_argument("--incidence-offset", type=float, default=0.0, metavar="DEG",
+                   help="fit a small incidence-angle offset up to this many degrees per data "
+                        "set (default 0: none)")
+    p.add_argument("--kernel", choices=("ball", "disk"), default="ball", help="source model")
+    p.add_argument("--window", choices=("hann", "blackman-harris", "tukey", "rectangular"),
+                   default="hann", help="field window, as for 'scatterkit brdf' (default hann)")
+    p.add_argument("--coherence-wavelength", type=length, default=550e-9, metavar="LENGTH",
+                   help="wavelength at which the coherence radius is reported (default 550nm)")
+    p.add_argument("--processes", type=int, default=0,
+                   help="worker processes for the log-probability (default 0: none)")
+    p.add_argument("-o", "--output", required=True, help="posterior netCDF (posterior.nc)")
+    p.add_argument("--summary-json", metavar="JSON", help="write the summary table as JSON")
+    p.add_argument("--corner", metavar="PNG", help="write a corner plot")
+    p.add_argument("--predictive", metavar="PNG", help="write a posterior-predictive plot")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def _line(name: str, q: dict, unit: str, scale: float = 1.0) -> str:
+    return (f"{name:<22} {q['median'] * scale:.4g} {unit}  (68 %: {q['q16'] * scale:.4g} .. "
+            f"{q['q84'] * scale:.4g}; 95 %: {q['q2.5'] * scale:.4g} .. {q['q97.5'] * scale:.4g})")
+
+
+def run(args: argparse.Namespace) -> int:
+    from scatterkit.errors import ScatterkitValueError
+    from scatterkit.inference import ConvergenceWarning, fit, read_measurement
+
+    data = [read_measurement(path, calibrated=True if args.calibrated else None)
+            for path in args.data]
+    if args.distance_offsets is not None and len(args.distance_offsets) != len(data):
+        raise ScatterkitValueError(
+            f"--distance-offsets gives {len(args.distance_offsets)} values for {len(data)} "
+            "data sets")
+    hm = preprocess(args, read_surface(args, args.surface))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(data, hm, material=args.material,
+                     distance_offsets_m=args.distance_offsets, prior_rho=args.prior_rho,
+                     prior_s=args.prior_s, n_walkers=args.walkers, max_steps=args.max_steps,
+                     check_every=args.check_every, seed=args.seed, likelihood=args.likelihood,
+                     noise=args.noise, incidence_offset_deg=args.incidence_offset,
+                     kernel=args.kernel, window=args.window,
+                     reference_wavelength_m=args.coherence_wavelength,
+                     n_processes=args.processes,
+                     progress=not args.quiet and sys.stderr.isatty())
+    result.to_netcdf(args.output)
+    summary = result.summary()
+    if args.summary_json:
+        with open(args.summary_json, "w", encoding="utf-8") as f:
+            json.dump(summary, f, indent=2)
+    if args.corner:
+        result.corner_plot(args.corner)
+    if args.predictive:
+        result.predictive_plot(args.predictive)
+    for w in caught:
+        if issubclass(w.category, ConvergenceWarning):
+            print(f"scatterkit: WARNING: {w.message}", file=sys.stderr)
+        else:
+            print(f"scatterkit: warning: {w.message}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet:
+        print(_line("rho/s (angular radius)", summary["angular_radius"], ""))
+        print(_line("source radius rho", summary["source_radius_m"], "mm", 1e3))
+        print(_line("source distance s", summary["source_distance_m"], "m"))
+        print(_line(f"coherence radius @{args.coherence_wavelength * 1e9:.0f}nm",
+                    summary["coherence_radius_m"], "um", 1e6))
+        tau = max(summary["tau"].values())
+        print(f"chain: {summary['n_steps']} steps x {args.walkers} walkers, tau {tau:.1f}, "
+              f"acceptance {summary['acceptance_fraction']:.2f}, ESS(rho/s) "
+              f"{summary['ess']['angular_radius']:.0f}, converged: {summary['converged']}")
+        print(result.identifiability)
+    return 0
