@@ -1611,10 +1611,14 @@ def _identifiability(degenerate: bool, offsets: np.ndarray, u_q: np.ndarray, u_c
             f"Data at {np.unique(offsets).size} known source distances (offsets "
             f"{', '.join(f'{o:.4g}' for o in offsets)} m) constrain rho and s separately: "
             "1/(rho/s) is linear in the offset, slope 1/rho.")
-    if u_q[0] < u_coh:
+    # below u_coh the coherence radius exceeds the patch: the lobe then changes only through
+    # the source image against the window's diffraction width, and the data may stop
+    # constraining rho/s; say so only when the interval shows it (wide, or reaching the prior)
+    if u_q[0] < u_coh and (u_q[2] > 2.0 * u_q[0] or u_q[0] < 2.0 * u_min):
         parts.append(
-            f"Sources with rho/s below about {u_coh:.3g} are coherent over the whole patch and "
-            "give the same lobe; the lower end of the rho/s interval is set by the prior there.")
+            f"Sources with rho/s below about {u_coh:.3g} are coherent over the whole patch; "
+            "there the lobe barely changes with rho/s, and the lower end of the rho/s interval "
+            "leans on the prior.")
     return " ".join(parts)
 
 
