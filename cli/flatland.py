@@ -80,9 +80,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def load_profile(args: argparse.Namespace, path: str):
     """Read ``path`` and return a one-row HeightMap (``--row`` picks a row of a map)."""
+    import numpy as np
+
     from scatterkit.errors import ScatterkitValueError
 
     hm = read_surface(args, path)
+    if hm.shape[1] == 1 and hm.shape[0] > 1 and args.row is None:
+        # one height per line (the usual CSV profile) reads as a single column: a profile
+        # sampled along it, with the pitch between its lines
+        return hm.with_heights(np.ascontiguousarray(hm.heights_m.T),
+                               pitch_x_m=hm.pitch_y_m, pitch_y_m=hm.pitch_x_m)
     if hm.shape[0] != 1:
         if args.row is None:
             raise ScatterkitValueError(

@@ -206,3 +206,24 @@ def test_cli_flatland_writes_the_method_curve_and_rejects_bad_input(tmp_path, ca
         main(["flatland", str(prof), "--wavelengths", "abc", "-o", str(nc)])
     assert exc.value.code == 2
     capsys.readouterr()
+
+
+def test_cli_flatland_reads_a_one_column_csv_profile(tmp_path, gold_profile):
+    # one height per line, the usual CSV profile, reads as a single-column map: it is the
+    # profile along that column, the same curve as the .npy row
+    import xarray as xr
+
+    heights_nm = gold_profile[:128] * 1e9
+    np.savetxt(tmp_path / "p.csv", heights_nm)
+    np.save(tmp_path / "p.npy", heights_nm)
+    curves = []
+    for name in ("p.csv", "p.npy"):
+        nc = tmp_path / f"{name}.nc"
+        assert main(["flatland", str(tmp_path / name), "--pitch", "0.125um", "--z-unit", "nm",
+                     "--angles", "32", "--wavelengths", "500nm,600nm", "--material", "gold",
+                     "-q", "-o", str(nc)]) == 0
+        with xr.open_dataset(nc, engine="h5netcdf") as ds:
+            assert ds.attrs["n_samples"] == 128
+            assert ds.attrs["profile_length_m"] == pytest.approx(128 * 0.125e-6)
+            curves.append(ds["brdf"].values)
+    np.testing.assert_allclose(curves[0], curves[1], rtol=1e-9)

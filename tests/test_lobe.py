@@ -535,3 +535,36 @@ def test_level_pairs_counts_the_ffts_the_fast_route_makes():
     evaluate(resp, source_ratio=0.05, wavelengths_m=wl, directions=(uu.ravel(), vv.ravel()),
              eps=EPS_AL, progress=lambda: calls.append(1))
     assert len(calls) == int(level_pairs(resp, wl).sum())
+
+
+def test_fast_route_agrees_with_exact_evaluation_near_the_horizon():
+    # gamma varies like sqrt(1 - |e|^2) near grazing: the fast route continues the lobe past the
+    # horizon and combines the levels at each grazing direction (a review found 3.7 % here)
+    hm = synth.gaussian_random_surface((64, 64), 0.1e-6, 0.03e-6, 1.0e-6, seed=2)
+    resp = _response(hm, 30, wl=(0.55e-6, 0.55e-6))
+    rng = np.random.default_rng(0)
+    r = np.sqrt(rng.uniform(0.97**2, 1.0, 60))  # theta_o > 76 deg; bins are 0.02 apart here
+    a = rng.uniform(0, 2 * np.pi, 60)
+    ex, ey = r * np.cos(a), r * np.sin(a)
+    kw = dict(source_ratio=0.1, wavelengths_m=[0.55e-6], directions=(ex, ey), eps=EPS_AL)
+    fast = evaluate(resp, **kw).brdf[0]
+    exact = evaluate(resp, method="exact", **kw).brdf[0]
+    ok = np.isfinite(exact)
+    assert np.array_equal(ok, np.isfinite(fast))
+    # the default bound: 1 % relative L1 against the exact evaluation
+    assert np.sum(np.abs(fast[ok] - exact[ok])) / np.sum(exact[ok]) < 0.01
+
+
+def test_a_pitch_too_coarse_for_the_hemisphere_warns_with_the_pitch_needed():
+    hm = synth.gaussian_random_surface((64, 64), 1e-6, 10e-9, 8e-6, seed=0)
+    src = NaturalSource(5e-3, 0.05, theta_i_rad=math.radians(30))
+    with pytest.warns(SamplingWarning, match=r"resolves only .* pitch of 167 nm"):
+        ds = scatterkit.brdf(hm, src, material=AL, wavelengths=500e-9, resolution=32)
+    assert float(ds.resolvable_fraction[0]) < 0.5
+
+
+def test_grazing_incidence_on_a_small_patch_warns():
+    hm = HeightMap(np.zeros((32, 32)), 0.25e-6, 0.25e-6)
+    src = NaturalSource(5e-3, 0.02, theta_i_rad=math.radians(85))
+    with pytest.warns(SamplingWarning, match="horizon"):
+        scatterkit.brdf(hm, src, material=AL, wavelengths=600e-9, resolution=16)

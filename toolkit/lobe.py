@@ -326,11 +326,29 @@ def _evaluate_levels(
         j1 = np.clip(np.floor(pos), base_lo, base_hi)
         lw = np.ascontiguousarray(_lagrange4(pos - j1), dtype=np.float32)  # (4, box)
         j1 = j1.astype(np.int32)
-        j1[~inside] = -10  # no level contributes outside the disk
+        # the lobe is continued a few bins past the horizon (gamma frozen at k cos theta_i), so
+        # that directions near grazing interpolate a continuous field; further out, nothing
+        ring = (1.0 + guard * lam * max(dfx, dfy)) ** 2
+        j1[br2 >= ring] = -10
         mu = None
         if lag_radius is not None:
             mu = _coherence_on_lags(kernel, lag_radius, k * ratio)
         lo, hi = base_lo - 1, base_hi + 2
+        # the requested directions, in box coordinates
+        fx0 = (ex + omega_t[0]) / lam
+        fy0 = (ey + omega_t[1]) / lam
+        ok = prop & (np.abs(fx0) <= 0.5 / fld.pitch_x_m) & (np.abs(fy0) <= 0.5 / fld.pitch_y_m)
+        idx = np.flatnonzero(ok)
+        py = (fy0[idx] - fy[0]) / dfy
+        px = (fx0[idx] - fx[0]) / dfx
+        # near the horizon gamma changes like sqrt(1 - |e|^2) across a bin: there each level
+        # is interpolated at the direction and combined with the direction's own weights
+        grazing = np.flatnonzero(r2[idx] > GRAZING_R2)
+        gpos = (k * (cos_i + np.sqrt(1.0 - r2[idx][grazing])) - g0) / dg
+        gj1 = np.clip(np.floor(gpos), base_lo, base_hi).astype(np.int64)
+        glw = _lagrange4(gpos - gj1)
+        gpx = fx0[idx][grazing] / dfx  # full-grid column index (the level lobes keep all columns)
+        gacc = np.zeros(grazing.size)
         combined = np.zeros(inside.shape, dtype=np.float32)
         local_rows = np.arange(rows.size)
         scratch = None
@@ -350,13 +368,17 @@ def _evaluate_levels(
                 spec = big
             smooth = _fft.hfft2_rows(spec, (my, mx), rows)  # only the box rows are needed
             _kernels.accumulate_level(combined, smooth, local_rows, cols, j1, lw, j)
+            gsel = np.flatnonzero((j - gj1 >= -1) & (j - gj1 <= 2))
+            if gsel.size:
+                gacc[gsel] += glw[j - gj1[gsel] + 1, gsel] * _interpolate(
+                    smooth, py[grazing[gsel]], gpx[gsel], interpolation)
             if progress is not None:
                 progress()
         np.maximum(combined, 0.0, out=combined)  # round-off and interpolation undershoot
         # hemispherical integral: the obliquity factor is smooth, take it per tile of at most
         # 0.03 in direction cosine (it is linear to 1e-4 there)
         block = int(min(8, max(1, 0.03 // (lam * max(dfx, dfy)))))
-        sums = _block_sum(combined, block)
+        sums = _block_sum(combined * inside, block)
         tey = _block_sum(np.broadcast_to(bey, inside.shape) * inside, block)
         tex = _block_sum(np.broadcast_to(bex, inside.shape) * inside, block)
         cnt = _block_sum(inside.astype(np.float32), block)
@@ -366,14 +388,8 @@ def _evaluate_levels(
         tfac = _obliquity_factor(model, theta_i, tx_.astype(float), ty_.astype(float),
                                  complex(eps[il]), u_hat, v_hat)
         albedo[il] = float(np.sum(tfac * sums[tiles])) * dfx * dfy / fld.area_w_m2
-        # the requested directions, in box coordinates
-        fx0 = (ex + omega_t[0]) / lam
-        fy0 = (ey + omega_t[1]) / lam
-        ok = prop & (np.abs(fx0) <= 0.5 / fld.pitch_x_m) & (np.abs(fy0) <= 0.5 / fld.pitch_y_m)
-        idx = np.flatnonzero(ok)
-        py = (fy0[idx] - fy[0]) / dfy
-        px = (fx0[idx] - fx[0]) / dfx
         vals = _interpolate(combined, py, px, interpolation)
+        vals[grazing] = gacc
         factor = _obliquity_factor(model, theta_i, ex[idx], ey[idx], complex(eps[il]),
                                    u_hat, v_hat) / (lam * lam * fld.area_w_m2)
         out[il, idx] = factor * np.maximum(vals, 0.0)
@@ -543,6 +559,10 @@ def level_pairs(resp: FrequencyResponse, wavelengths_m: Any) -> np.ndarray:
     return (hi - lo + 1).astype(int)
 
 
+#: Directions with |e_perp|^2 above this (theta_o > 63 deg) combine the gamma levels at the
+#: direction itself rather than on the grid (see _evaluate_levels).
+GRAZING_R2 = 0.8
+
 #: The finer smoothing grid is used when the source kernel's radius spans fewer than this many
 #: bins of the stored (twice-padded) grid at the longest wavelength: its sharp edge is then
 #: under-sampled for the cubic interpolation (relative L1 error 2.9 % at 3.8 bins, 0.14 % at
@@ -711,6 +731,7 @@ def brdf(
                         progress=tick)
     finally:
         stop()
+    _sampling_warnings(surface, lobe, ex, ey, wl, theta_i, window)
     spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
     values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
     xyz = brdf_to_xyz(values, sampling, spectrum)
@@ -791,6 +812,36 @@ def brdf(
     )
     ds.attrs["runtime_s"] = time.perf_counter() - t_start
     return ds
+
+
+#: Equivalent noise bandwidth of the windows (in bins of the unpadded grid).
+_WINDOW_BANDWIDTH = {"rectangular": 1.0, "tukey": 1.2, "hann": 1.5, "blackman-harris": 2.0}
+
+
+def _sampling_warnings(surface: HeightMap, lobe: Lobe, ex: np.ndarray, ey: np.ndarray,
+                       wl: np.ndarray, theta_i: float, window: str) -> None:
+    """Warn when the pitch cuts the hemisphere or the patch is too small for grazing light."""
+    frac = _resolvable_fraction(lobe.valid, ex, ey)
+    if frac.size and float(frac.min()) < 0.99:
+        need = float(wl.min()) / (2.0 * (1.0 + math.sin(theta_i)))
+        warnings.warn(
+            f"the pixel pitch ({max(surface.pitch_m) * 1e6:.3g} um) resolves only "
+            f"{100 * float(frac.min()):.1f} % of the hemisphere at {float(wl.min()) * 1e9:.0f} nm: "
+            "scatter beyond the resolvable cone is missing (NaN in the lobe, absent from the "
+            f"albedo); the whole hemisphere needs a pitch of {need * 1e9:.0f} nm or finer",
+            SamplingWarning,
+            stacklevel=3,
+        )
+    size = min(surface.size_m)
+    spread = _WINDOW_BANDWIDTH.get(window, 1.5) * float(wl.max()) / size
+    if spread > 1.0 - math.sin(theta_i):
+        warnings.warn(
+            f"at {math.degrees(theta_i):.3g} deg the window's diffraction width "
+            f"({spread:.3g} in direction cosine for a {size * 1e6:.3g} um patch) reaches past the "
+            "horizon: part of the specular lobe is lost and the albedo is low; use a larger patch",
+            SamplingWarning,
+            stacklevel=3,
+        )
 
 
 def _resolvable_fraction(valid: np.ndarray, ex: np.ndarray, ey: np.ndarray) -> np.ndarray:
