@@ -25,7 +25,7 @@ from pathlib import Path
 
 from scatterkit.heightmap import HeightMap
 
-from ._common import ReadOptions, z_factor
+from ._common import ReadOptions, captured_log, z_factor
 from .errors import (
     CorruptFileError,
     FormatError,
@@ -159,7 +159,7 @@ def _is_park_tiff(path: Path) -> bool:
     try:
         import tifffile
 
-        with tifffile.TiffFile(path) as tif:
+        with captured_log("tifffile"), tifffile.TiffFile(path) as tif:
             return 50434 in tif.pages[0].tags and 50432 in tif.pages[0].tags
     except Exception:  # not a readable TIFF: the TIFF reader reports the defect
         return False
@@ -321,5 +321,10 @@ def write(hm: HeightMap, path: str | PathLike[str], *, format: str | None = None
     if info is None or not info.writable:
         raise UnknownFormatError(p, f"format {format!r} cannot be written")
     module = importlib.import_module(f"{__name__}.{info.module}")
-    module.write(hm, p, **options)
+    try:
+        module.write(hm, p, **options)
+    except FormatError:
+        raise
+    except OSError as exc:  # no such folder, no permission, disk full, a directory, ...
+        raise FormatError(p, f"cannot write the file: {exc.strerror or exc}") from None
     return p

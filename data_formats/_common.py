@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from os import PathLike
 from typing import Any, BinaryIO
@@ -63,8 +66,12 @@ class ReadOptions:
 
 def z_factor(unit: str | float) -> float:
     """Metres per unit for a unit name or a bare factor."""
-    if isinstance(unit, int | float):
-        return float(unit)
+    if isinstance(unit, int | float) and not isinstance(unit, bool):
+        factor = float(unit)
+        if not (np.isfinite(factor) and factor > 0):
+            raise ValueError(f"a unit given as metres per stored unit must be positive and "
+                             f"finite, got {unit!r}")
+        return factor
     return length_unit_factor(unit)
 
 
@@ -88,6 +95,14 @@ def finalize(
     neither states raises :class:`MissingUnitError`, so no unit is ever guessed.
     """
     meta = dict(metadata or {})
+    if (opts.z_factor_m is None and z_factor_file is not None
+            and not (np.isfinite(z_factor_file) and z_factor_file != 0)):
+        # e.g. an SDF header with Zscale = 0 or NaN: every height would be 0 or NaN
+        raise CorruptFileError(
+            path, f"the {fmt} file states a height scale of {float(z_factor_file)!r} m per "
+            "unit, which is not usable; give the right unit with z_unit= (command line: "
+            "--z-unit nm, um, ...)"
+        )
     if opts.z_factor_m is not None:
         if z_factor_file is not None and not np.isclose(opts.z_factor_m, z_factor_file,
                                                         rtol=1e-6):
@@ -179,3 +194,28 @@ def parse_xml(data: bytes | str, path: str | PathLike[str]) -> Any:
                               "DTDs and entities are refused") from None
     except ET.ParseError as exc:
         raise CorruptFileError(path, f"malformed XML: {exc}") from None
+
+
+class _Collector(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.messages.append(record.getMessage())
+
+
+@contextlib.contextmanager
+def captured_log(name: str) -> Iterator[list[str]]:
+    """Collect the warnings a library logs (e.g. tifffile on a damaged file) instead of letting
+    them reach stderr, where they would break the CLI's one-line error report."""
+    log = logging.getLogger(name)
+    handler = _Collector()
+    propagate = log.propagate
+    log.addHandler(handler)
+    log.propagate = False
+    try:
+        yield handler.messages
+    finally:
+        log.removeHandler(handler)
+        log.propagate = propagate

@@ -118,11 +118,24 @@ def read(path: Path, opts: ReadOptions) -> HeightMap:
     """Read an ASCII point list or height matrix; see the module docstring."""
     data, units = _load(path)
     rows, cols = data.shape
-    if cols == 3 and rows > 3:
+    # a three-column table is certainly a point list when the user gave the unit of its x, y
+    # coordinates, its header names x and y lengths, or its suffix is .xyz
+    points_hint = cols == 3 and (
+        opts.xy_factor_m is not None or path.suffix.lower() == ".xyz"
+        or (units is not None and len(units) == 3 and _unit_factor(units[0]) is not None
+            and _unit_factor(units[1]) is not None)
+    )
+    if cols == 3 and (rows > 3 or points_hint):
         gx = _grid_axis(data[:, 0])
         gy = _grid_axis(data[:, 1])
         if gx is not None and gy is not None and len(gx[0]) * len(gy[0]) >= rows * 0.5:
             return _read_points(path, data, gx, gy, units, opts)
+        if points_hint:
+            raise UnsupportedDataError(
+                path, f"the {rows} points' x, y coordinates do not lie on a regular grid; "
+                "scatterkit reads gridded point lists only (resample scattered points onto a "
+                "grid first)"
+            )
     check_points(path, rows, cols)
     z_factor_file = None
     if units and len(set(units)) == 1:  # one unit named for every column

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,8 @@ import numpy as np
 from scatterkit.heightmap import HeightMap
 from scatterkit.units import LENGTH_UNITS_M
 
-from ._common import ReadOptions, check_points, finalize, parse_xml
-from .errors import CorruptFileError, FormatError, UnsupportedDataError
+from ._common import ReadOptions, captured_log, check_points, finalize, parse_xml
+from .errors import CorruptFileError, FormatError, FormatWarning, UnsupportedDataError
 
 __all__ = ["read", "write"]
 
@@ -148,13 +149,20 @@ def read(path: Path, opts: ReadOptions) -> HeightMap:
     import tifffile
 
     try:
-        return _read(path, opts)
+        with captured_log("tifffile") as messages:
+            hm = _read(path, opts)
     except FormatError:
         raise
     except (tifffile.TiffFileError, ValueError, KeyError, IndexError, TypeError,
             struct.error, UnicodeDecodeError) as exc:
         # tifffile reports damaged tags and descriptions with these
         raise CorruptFileError(path, f"damaged TIFF structure ({exc})") from None
+    if messages:
+        unique = list(dict.fromkeys(messages))
+        more = f" and {len(unique) - 1} more" if len(unique) > 1 else ""
+        warnings.warn(f"{path}: tifffile reports a damaged TIFF structure ({unique[0]}{more}); "
+                      "the image was read, check it", FormatWarning, stacklevel=3)
+    return hm
 
 
 def _read(path: Path, opts: ReadOptions) -> HeightMap:

@@ -74,3 +74,19 @@ def test_bad_option_values_become_format_errors(tmp_path):
     path = write(hm, tmp_path / "a.npz")
     with pytest.raises(FormatError, match="unit"):
         read(path, z_unit="parsec")
+
+
+def test_writing_to_a_missing_folder_is_a_format_error_not_a_traceback(tmp_path):
+    hm = HeightMap(np.zeros((4, 4)), 1e-6, 1e-6)
+    for suffix in (".x3p", ".sdf", ".tif", ".npz"):
+        with pytest.raises(FormatError, match="cannot write"):
+            write(hm, tmp_path / "no" / "such" / f"folder{suffix}")
+
+
+@pytest.mark.parametrize("factor", [0, -1e-9, float("nan"), float("inf")])
+def test_a_numeric_z_unit_must_be_positive_and_finite(tmp_path, factor):
+    path = tmp_path / "a.npy"
+    np.save(path, np.ones((4, 4)))
+    with pytest.raises(FormatError, match="positive and finite"):
+        read(path, z_unit=factor, pitch=1e-6)
+    assert read(path, z_unit=1e-9, pitch=1e-6).heights_m[0, 0] == pytest.approx(1e-9)

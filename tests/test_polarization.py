@@ -331,3 +331,12 @@ def test_obliquity_factors_are_one_at_specular_and_below_one_elsewhere():
     np.testing.assert_allclose(c, h_obliquity(th[:, None], th[None, :]) ** 2
                                / (np.cos(th[:, None]) * np.cos(th[None, :])))
     assert np.isnan(obliquity_c(np.nan, 0.2))
+
+
+def test_bad_angle_and_permittivity_messages_show_plain_numbers():
+    from scatterkit.polarization import fresnel_coefficients
+
+    with pytest.raises(ValueError, match=r"got -0\.1$"):
+        fresnel_coefficients(-0.1, 2.25)
+    with pytest.raises(ValueError, match=r"got \(2\.25-1j\)$"):
+        fresnel_coefficients(0.1, 2.25 - 1j)

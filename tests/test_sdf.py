@@ -283,3 +283,20 @@ def test_mutated_or_truncated_files_raise_only_format_errors(tmp_path, which, da
         except FormatError:
             return
     assert isinstance(result, HeightMap)
+
+
+@pytest.mark.parametrize("zscale", ["0", "nan", "inf"])
+def test_an_unusable_zscale_is_refused_not_turned_into_zero_or_nan_heights(tmp_path, zscale):
+    p = tmp_path / "z.sdf"
+    p.write_text(_ascii("1 2 3\n4 5 6", Zscale=zscale))
+    with pytest.raises(CorruptFileError, match="height scale"):
+        read(p)
+    # the user can still say what the unit is
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FormatWarning)
+        back = read(p, z_unit="nm")
+    np.testing.assert_allclose(back.heights_m, np.arange(1.0, 7.0).reshape(2, 3) * 1e-9)
+    q = tmp_path / "zb.sdf"
+    q.write_bytes(_binary({"Zscale": 0.0}, np.arange(6, dtype="<i2").tobytes()))
+    with pytest.raises(CorruptFileError, match="height scale"):
+        read(q)

@@ -267,3 +267,15 @@ def test_natural_source_validates_and_forwards():
         kwargs = {"radius_m": 1.0, "distance_m": 2.0, **bad}
         with pytest.raises(ScatterkitValueError):
             NaturalSource(**kwargs)
+
+
+def test_bad_argument_messages_show_plain_numbers():
+    from scatterkit.source import NaturalSource, coherence_radius
+
+    with pytest.raises(ValueError, match=r"got radius -1\.0 m, distance 1\.0 m") as info:
+        NaturalSource(-1.0, 1.0)
+    assert "np.float64" not in str(info.value)
+    with pytest.raises(ValueError, match=r"got 1\.6") as info:
+        NaturalSource(0.01, 1.0, theta_i_rad=1.6)
+    with pytest.raises(ValueError, match=r"wavelength_m must be positive and finite, got -5e-07$"):
+        coherence_radius(-0.5e-6, 1.0, 2.0)

@@ -78,3 +78,24 @@ def test_malformed_text_is_a_format_error(tmp_path, content):
     path.write_bytes(content.encode())
     with pytest.raises(FormatError):
         read(path, z_unit="nm", pitch="1um")
+
+
+def test_scattered_points_with_an_xy_unit_are_refused_not_read_as_a_matrix(tmp_path):
+    rng = np.random.default_rng(0)
+    path = tmp_path / "s.txt"
+    np.savetxt(path, rng.random((50, 3)))
+    with pytest.raises(FormatError, match="regular grid"):
+        read(path, xy_unit="um", z_unit="nm")
+    hdr = tmp_path / "s.csv"
+    hdr.write_text("x [um], y [um], z [um]\n" + "\n".join(
+        ",".join(f"{v:.6f}" for v in row) for row in rng.random((50, 3))))
+    with pytest.raises(FormatError, match="regular grid"):
+        read(hdr, pitch=1e-6)  # was silently read as a 50 x 3 height matrix
+
+
+def test_a_small_xyz_file_is_a_point_list_not_a_matrix(tmp_path):
+    path = tmp_path / "p.xyz"
+    path.write_text("0 0 1\n1 0 2\n0 1 3\n")  # 2 x 2 grid with one point missing
+    hm = read(path, xy_unit="um", z_unit="nm")
+    assert hm.format == "ascii-xyz" and hm.shape == (2, 2) and hm.missing_points == 1
+    assert hm.pitch_m == pytest.approx((1e-6, 1e-6))

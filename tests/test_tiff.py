@@ -134,3 +134,28 @@ def test_zero_size_file_is_corrupt(tmp_path):
     path.write_bytes(b"")
     with pytest.raises(CorruptFileError, match="empty"):
         read(path)
+
+
+def _damage_software_tag(path):
+    """Point the Software tag's value outside the file (tifffile logs it and reads on)."""
+    import struct
+
+    b = bytearray(path.read_bytes())
+    ifd = struct.unpack("<I", b[4:8])[0]
+    for i in range(struct.unpack("<H", b[ifd:ifd + 2])[0]):
+        e = ifd + 2 + 12 * i
+        if struct.unpack("<H", b[e:e + 2])[0] == 305:
+            b[e + 8:e + 12] = struct.pack("<I", 10**6)
+    path.write_bytes(bytes(b))
+
+
+def test_tifffile_log_messages_become_one_warning_not_stderr_lines(tmp_path, capfd):
+    from scatterkit.data_formats import FormatWarning
+
+    path = tmp_path / "d.tif"
+    write(HeightMap(np.arange(12.0).reshape(3, 4) * 1e-9, 1e-6, 1e-6), path)
+    _damage_software_tag(path)
+    with pytest.warns(FormatWarning, match="damaged TIFF structure"):
+        hm = read(path)
+    assert hm.shape == (3, 4)
+    assert "TiffTag" not in capfd.readouterr().err  # nothing logged straight to stderr

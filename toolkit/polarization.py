@@ -226,7 +226,8 @@ def _eps(eps: Any) -> np.ndarray:
         bad = e.imag < 0
     if np.any(bad):
         raise ScatterkitValueError(
-            f"permittivity must have Im(eps) >= 0 (exp(-i w t) convention), got {e[bad].flat[0]!r}"
+            "permittivity must have Im(eps) >= 0 (exp(-i w t) convention), got "
+            f"{complex(e[bad].flat[0])!r}"
         )
     return e
 
@@ -236,7 +237,9 @@ def _angle(name: str, theta: Any) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         bad = (t < 0) | (t > np.pi / 2)
     if np.any(bad):
-        raise ScatterkitValueError(f"{name} must lie in [0, pi/2] rad, got {t[bad].flat[0]!r}")
+        raise ScatterkitValueError(
+            f"{name} must lie in [0, pi/2] rad, got {float(t[bad].flat[0])!r}"
+        )
     return t
 
 

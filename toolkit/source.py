@@ -157,8 +157,8 @@ def _ratio(radius_m: Any, distance_m: Any) -> np.ndarray:
     if np.any(bad):
         raise ScatterkitValueError(
             "the source needs 0 < radius_m < distance_m (finite); got radius "
-            f"{np.broadcast_to(rho, bad.shape)[bad].flat[0]!r} m, distance "
-            f"{np.broadcast_to(s, bad.shape)[bad].flat[0]!r} m"
+            f"{float(np.broadcast_to(rho, bad.shape)[bad].flat[0])!r} m, distance "
+            f"{float(np.broadcast_to(s, bad.shape)[bad].flat[0])!r} m"
         )
     return rho / s
 
@@ -168,7 +168,9 @@ def _check_positive(name: str, value: Any) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         bad = (v <= 0) | np.isinf(v)
     if np.any(bad):
-        raise ScatterkitValueError(f"{name} must be positive and finite, got {v[bad].flat[0]!r}")
+        raise ScatterkitValueError(
+            f"{name} must be positive and finite, got {float(v[bad].flat[0])!r}"
+        )
     return v
 
 
@@ -178,7 +180,7 @@ def _check_theta(theta_i_rad: Any) -> np.ndarray:
         bad = (t < 0) | (t >= np.pi / 2)
     if np.any(bad):
         raise ScatterkitValueError(
-            f"theta_i_rad must lie in [0, pi/2) rad, got {t[bad].flat[0]!r}"
+            f"theta_i_rad must lie in [0, pi/2) rad, got {float(t[bad].flat[0])!r}"
         )
     return t
 

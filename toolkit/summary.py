@@ -9,8 +9,9 @@ import math
 
 import numpy as np
 
+from .errors import ScatterkitValueError
 from .heightmap import HeightMap, level
-from .roughness import iso25178
+from .roughness import ISO25178_PARAMETERS, height_parameters, sdq, spatial_parameters
 
 __all__ = ["describe"]
 
@@ -46,10 +47,20 @@ def describe(hm: HeightMap, *, level_plane: bool = True) -> dict:
         v = h[valid]
         stats = {"mean": _num(v.mean()), "std": _num(v.std()), "min": _num(v.min()),
                  "max": _num(v.max())}
-    iso: dict[str, float | None] = {}
+    # every key is always present; a parameter that cannot be computed (all points missing,
+    # a map too small for the ACF or the central differences of Sdq) is None
+    iso: dict[str, float | None] = dict.fromkeys(ISO25178_PARAMETERS)
+    leveled = False
     if valid.any():
-        work = level(hm, degree=1) if level_plane and valid.sum() >= 3 else hm
-        iso = {k: _num(v) for k, v in iso25178(work).items()}
+        leveled = level_plane and valid.sum() >= 3
+        work = level(hm, degree=1) if leveled else hm
+        values: dict[str, float] = height_parameters(work)
+        for part in (spatial_parameters, lambda m: {"Sdq": sdq(m)}):
+            try:
+                values.update(part(work))
+            except ScatterkitValueError:
+                pass
+        iso.update({k: _num(values[k]) for k in ISO25178_PARAMETERS if k in values})
     return {
         "file": hm.source,
         "format": hm.format,
@@ -62,6 +73,6 @@ def describe(hm: HeightMap, *, level_plane: bool = True) -> dict:
         "pitch_source": hm.pitch_source,
         "missing_points": hm.missing_points,
         "height_m": stats,
-        "leveled": bool(level_plane),
+        "leveled": bool(leveled),
         "iso25178": iso,
     }
