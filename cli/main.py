@@ -69,6 +69,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("scatterkit: interrupted", file=sys.stderr)
         return 1
+    except BrokenPipeError:  # the reader went away (e.g. `scatterkit info ... | head`)
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

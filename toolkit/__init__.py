@@ -8,15 +8,21 @@ imported only by the functions that need them.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
 from .errors import ScatterkitError, ScatterkitValueError, ScatterkitWarning
 from .heightmap import HeightMap
 
-try:
-    __version__ = version("scatterkit")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+
+def __getattr__(name: str):
+    if name == "__version__":  # looked up on first use: importlib.metadata costs ~0.1 s
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            value = version("scatterkit")
+        except PackageNotFoundError:  # pragma: no cover - running from a source tree
+            value = "0.0.0+unknown"
+        globals()["__version__"] = value
+        return value
+    raise AttributeError(f"module 'scatterkit' has no attribute {name!r}")
 
 __all__ = [
     "HeightMap",
