@@ -20,6 +20,8 @@ COMMANDS: dict[str, str] = {
     "brdf": "brdf",
     "validate": "validate",
     "flatland": "flatland",
+    "table": "table",
+    "export": "export",
     "view": "view",
     "plot": "plot",
     "fit": "fit",

@@ -195,3 +195,15 @@ def test_taper_keeps_missing_points():
     out = taper(HeightMap(h, 1e-6, 1e-6), "hann")
     assert np.isnan(out.heights_m[3, 3])
     assert out.heights_m[0, 0] == 0.0
+
+
+def test_height_maps_pickle_for_process_pools():
+    import pickle
+
+    h = np.arange(12.0).reshape(3, 4) * 1e-9
+    h[1, 1] = np.nan
+    hm = HeightMap(h, 1e-6, 2e-6, source="a.x3p", format="x3p", metadata={"k": 1})
+    back = pickle.loads(pickle.dumps(hm))
+    assert np.array_equal(back.heights_m, hm.heights_m, equal_nan=True)
+    assert back.pitch_m == hm.pitch_m and back.metadata["k"] == 1 and back.format == "x3p"
+    assert not back.heights_m.flags.writeable

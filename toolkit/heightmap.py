@@ -162,6 +162,12 @@ class HeightMap:
         """Row positions in metres, shape (rows,)."""
         return np.arange(self.shape[0]) * self.pitch_y_m
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickle support (for process pools): the read-only metadata view is rebuilt."""
+        return (HeightMap, (np.array(self.heights_m), self.pitch_x_m, self.pitch_y_m,
+                            self.source, self.format, self.instrument, self.channel,
+                            self.z_unit_source, self.pitch_source, dict(self.metadata)))
+
     def replace(self, **changes: Any) -> HeightMap:
         """Return a copy with some fields replaced (``dataclasses.replace``)."""
         return dataclasses.replace(self, **changes)
