@@ -221,3 +221,24 @@ def radius_of(values: np.ndarray, scale: str, *, peak: float, decades: float = 4
     floor = peak / 10.0 ** decades
     with np.errstate(divide="ignore"):
         return np.clip(np.log10(np.maximum(x, 1e-300) / floor), 0.0, None)
+
+
+def caption(ds: Any, *, degree: str = " deg", keys: tuple[str, ...] = ("material", "model",
+                                                                       "spectrum")) -> str:
+    """One line with the geometry and source of a lobe Dataset (for figure captions).
+
+    ``degree`` is the unit written after angles (VTK's font has "°" but matplotlib's default
+    text is kept ASCII); ``keys`` are further attributes appended as ``key value``.
+    """
+    import math
+
+    a = ds.attrs
+    parts = [f"theta_i {math.degrees(float(a['theta_i_rad'])):.3g}{degree}, "
+             f"phi_i {math.degrees(float(a['phi_i_rad'])):.3g}{degree}"]
+    if "source_radius_m" in a and "source_distance_m" in a:
+        parts.append(f"source radius {float(a['source_radius_m']) * 1e3:.3g} mm at "
+                     f"{float(a['source_distance_m']) * 1e2:.3g} cm")
+    if "coherence_radius_550nm_m" in a:
+        parts.append(f"d_c {float(a['coherence_radius_550nm_m']) * 1e6:.3g} um at 550 nm")
+    parts.extend(f"{key} {a[key]}" for key in keys if a.get(key))
+    return ", ".join(parts)

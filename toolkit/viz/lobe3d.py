@@ -35,6 +35,7 @@ from scatterkit.errors import ScatterkitValueError
 from ._lobe_data import (
     SCALES,
     brdf_quantity,
+    caption,
     mirror_direction,
     radius_of,
     sample_directions,
@@ -195,20 +196,6 @@ def lobe_mesh(
                                 consistent_normals=False, auto_orient_normals=False)
 
 
-def _caption(ds: Any) -> str:
-    a = ds.attrs
-    parts = [f"theta_i {math.degrees(float(a['theta_i_rad'])):.3g}°, "
-             f"phi_i {math.degrees(float(a['phi_i_rad'])):.3g}°"]
-    if "source_radius_m" in a and "source_distance_m" in a:
-        parts.append(f"source radius {float(a['source_radius_m']) * 1e3:.3g} mm at "
-                     f"{float(a['source_distance_m']) * 1e2:.3g} cm")
-    if "coherence_radius_550nm_m" in a:
-        parts.append(f"d_c {float(a['coherence_radius_550nm_m']) * 1e6:.3g} um")
-    if a.get("material"):
-        parts.append(str(a["material"]))
-    return ", ".join(parts)
-
-
 def _read_patch(surface: str | PathLike[str] | None, ds: Any) -> Any:
     """Height map for the patch: ``surface``, or the lobe's own ``surface_file`` if it exists."""
     if surface is False:
@@ -273,7 +260,8 @@ class LobeScene:
             brdf_quantity(ds, wavelength_m)
         self.scale, self.color, self.decades = scale, color, float(decades)
         self.layout, self.decorations = layout, decorations
-        self.titles = list(titles) if titles else [_caption(ds) for ds in self.datasets]
+        self.titles = list(titles) if titles else [
+            caption(ds, degree="°", keys=("material",)) for ds in self.datasets]
         self.wavelengths = [None, *np.asarray(self.datasets[0]["wavelength"].values, float)]
         self.index = 0 if wavelength_m is None else int(np.argmin(
             [abs((w or 0.0) - wavelength_m) if w is not None else np.inf

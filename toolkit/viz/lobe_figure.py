@@ -20,7 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from ._lobe_data import brdf_quantity, check_lobe, mirror_direction, sample_directions
+from ._lobe_data import (
+    brdf_quantity,
+    caption,
+    check_lobe,
+    mirror_direction,
+    sample_directions,
+)
 
 __all__ = ["cuts_figure", "hemisphere_figure", "in_plane_cut", "spectrum_figure"]
 
@@ -33,21 +39,6 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def _caption(ds: Any) -> str:
-    a = ds.attrs
-    parts = [f"theta_i {math.degrees(float(a['theta_i_rad'])):.3g} deg, "
-             f"phi_i {math.degrees(float(a['phi_i_rad'])):.3g} deg"]
-    if "source_radius_m" in a and "source_distance_m" in a:
-        parts.append(f"source radius {float(a['source_radius_m']) * 1e3:.3g} mm at "
-                     f"{float(a['source_distance_m']) * 1e2:.3g} cm")
-    if "coherence_radius_550nm_m" in a:
-        parts.append(f"d_c {float(a['coherence_radius_550nm_m']) * 1e6:.3g} um at 550 nm")
-    for key in ("material", "model", "spectrum"):
-        if a.get(key):
-            parts.append(f"{key} {a[key]}")
-    return ", ".join(parts)
 
 
 def _mark_hemisphere(ax: Any, ds: Any) -> None:
@@ -130,7 +121,7 @@ def hemisphere_figure(ds: Any, *, log: bool = True, dynamic_range: float = 1e4,
         _mark_hemisphere(ax, ds)
         ax.set_title(title)
     axes[0].legend(loc="lower right", fontsize=7, framealpha=0.6)
-    fig.text(0.5, 0.005, _caption(ds), ha="center", va="bottom", fontsize=8, wrap=True)
+    fig.text(0.5, 0.005, caption(ds), ha="center", va="bottom", fontsize=8, wrap=True)
     fig.get_layout_engine().set(rect=(0, 0.04, 1, 0.96))
     return fig
 
@@ -194,7 +185,7 @@ def cuts_figure(ds: Any, *, wavelength_m: float | None = None, reference: Any = 
     axes[0].set_ylabel("BRDF (1/sr)")
     for ax in axes:
         ax.legend(fontsize=8)
-    fig.suptitle(_caption(ds), fontsize=8)
+    fig.suptitle(caption(ds), fontsize=8)
     return fig
 
 
@@ -245,6 +236,6 @@ def spectrum_figure(ds: Any, *, theta_deg: float | None = None, phi_deg: float |
         ax2.set_ylabel("albedo")
         ax2.legend(loc="lower right", fontsize=8)
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(f"{_caption(ds)}\n(u, v) = ({ds.u.values[iu]:.3f}, {ds.v.values[iv]:.3f})",
+    ax.set_title(f"{caption(ds)}\n(u, v) = ({ds.u.values[iu]:.3f}, {ds.v.values[iv]:.3f})",
                  fontsize=8)
     return fig
