@@ -6,7 +6,7 @@ is run on a random subset of directions of the 1024 x 1024 benchmark case (rho =
 s = 30 cm, theta_i = 30 deg) and on a near-coherent source. Prints the relative L1 error over
 the subset, and its maximum relative to the lobe peak.
 
-Run: ``python benchmarks/bench_brdf_accuracy.py [--size 1024] [--points 60]``
+Run: ``python benchmarks/bench_brdf_accuracy.py [--size 1024] [--points 40]``
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from scatterkit.response import FrequencyResponse
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--size", type=int, default=1024)
-    parser.add_argument("--points", type=int, default=60)
+    parser.add_argument("--points", type=int, default=40)
     parser.add_argument("--case", choices=("polished", "rough", "both"), default="both")
     parser.add_argument("--refine", type=int, default=None, help="override the automatic choice")
     args = parser.parse_args()
@@ -44,27 +44,33 @@ def main() -> None:
             resp = FrequencyResponse.compute(hm, theta_i_rad=math.radians(30),
                                              wavelength_range_m=(wl.min(), wl.max()))
             refine = args.refine or _auto_refine(resp, ratio, wl.max(), "ball")
-            # half the points near the specular lobe, half anywhere in the hemisphere
-            k = args.points // 2
+            # (a) a grid over the specular lobe and its tails (what dominates the lobe's L1);
+            # (b) random directions over the hemisphere (the diffuse part, relative to itself)
+            g = np.linspace(-0.05, 0.05, 11)
+            gu, gv = np.meshgrid(-math.sin(math.radians(30)) + g, g)
+            k = args.points
             r = np.sqrt(rng.uniform(0, 1, k)) * 0.95
             t = rng.uniform(0, 2 * np.pi, k)
-            near = np.stack([-0.5 + 0.3 * rng.normal(size=k) * 0.3, 0.1 * rng.normal(size=k)])
-            ex = np.concatenate([r * np.cos(t), near[0]])
-            ey = np.concatenate([r * np.sin(t), near[1]])
-            t0 = time.perf_counter()
-            fast = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
-                            eps=eps, refine=refine).brdf
-            t_fast = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            exact = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
-                             eps=eps, method="exact").brdf
-            t_exact = time.perf_counter() - t0
-            ok = np.isfinite(exact)
-            l1 = np.sum(np.abs(fast[ok] - exact[ok])) / np.sum(exact[ok])
-            worst = np.max(np.abs(fast[ok] - exact[ok])) / np.max(exact[ok])
-            print(f"{name:8s} rho/s {ratio:.2e} refine {refine} levels {resp.n_levels:3d}: "
-                  f"L1 {100 * l1:.3f} %, max {100 * worst:.3f} % of peak "
-                  f"({ok.sum()} points; fast {t_fast:.1f} s, exact {t_exact:.1f} s)")
+            for label, ex, ey in (("lobe grid", gu.ravel(), gv.ravel()),
+                                  ("hemisphere", r * np.cos(t), r * np.sin(t))):
+                for refine_used in sorted({refine, 2}):
+                    t0 = time.perf_counter()
+                    fast = evaluate(resp, source_ratio=ratio, wavelengths_m=wl,
+                                    directions=(ex, ey), eps=eps, refine=refine_used).brdf
+                    t_fast = time.perf_counter() - t0
+                    if refine_used == min({refine, 2}):
+                        t0 = time.perf_counter()
+                        exact = evaluate(resp, source_ratio=ratio, wavelengths_m=wl,
+                                         directions=(ex, ey), eps=eps, method="exact").brdf
+                        t_exact = time.perf_counter() - t0
+                    ok = np.isfinite(exact)
+                    per_wl = [np.sum(np.abs(fast[i][ok[i]] - exact[i][ok[i]]))
+                              / np.sum(exact[i][ok[i]]) for i in range(wl.size)]
+                    print(f"{name:8s} rho/s {ratio:.2e} {label:10s} refine {refine_used}"
+                          f"{' (auto)' if refine_used == refine else '       '} "
+                          f"levels {resp.n_levels:3d}: L1 per wavelength "
+                          + " ".join(f"{100 * e:.3f}%" for e in per_wl)
+                          + f"  ({ok.sum()} points; fast {t_fast:.1f} s, exact {t_exact:.1f} s)")
 
 
 if __name__ == "__main__":

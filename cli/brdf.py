@@ -68,6 +68,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="target relative L1 error of the fast route (default 0.01)")
     num.add_argument("--method", choices=("levels", "exact"), default="levels",
                      help="fast route (default) or brute force (small maps only)")
+    num.add_argument("--refine", type=int, choices=(1, 2), default=None,
+                     help="smoothing grid of the fast route: 2 = twice finer (4x the FFTs, "
+                          "more accurate in steep parts of the lobe); default automatic")
     p.add_argument("-o", "--output", required=True, help="output netCDF file (lobe.nc)")
     p.add_argument("--plot", metavar="PNG", help="also draw the hemispherical map")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
@@ -99,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always")
         ds = scatterkit.brdf(hm, source, material=material, wavelengths=wavelengths,
                              resolution=args.resolution, model=args.model, window=args.window,
-                             rtol=args.rtol, method=args.method,
+                             rtol=args.rtol, method=args.method, refine=args.refine,
                              progress=not args.quiet and sys.stderr.isatty())
     ds.to_netcdf(args.output, engine="h5netcdf")
     if args.plot:

@@ -633,6 +633,7 @@ def brdf(
     window: str = "hann",
     rtol: float = 0.01,
     method: str = "levels",
+    refine: int | None = None,
     response: FrequencyResponse | None = None,
     progress: bool = False,
 ) -> Any:
@@ -665,6 +666,10 @@ def brdf(
         Target relative L1 error of the fast route against the exact evaluation.
     method : {"levels", "exact"}
         Fast route (default) or brute force (small maps only).
+    refine : {1, 2}, optional
+        Smoothing grid of the fast route (see :func:`evaluate`); default automatic. 2 costs
+        four times the FFTs and reduces the interpolation error in steep parts of the lobe
+        (the edge of the source image) by about five.
     response : FrequencyResponse, optional
         A precomputed source-independent part for this surface and incidence (reuse it across
         sources; see :class:`scatterkit.response.FrequencyResponse`).
@@ -723,12 +728,14 @@ def brdf(
         ey = np.asarray(directions[1], dtype=float).ravel()
         if ex.shape != ey.shape:
             raise ScatterkitValueError("directions must be two arrays (u, v) of equal length")
+    if refine is None and method == "levels":
+        refine = _auto_refine(response, ratio, float(wl.max()), source.kernel)
     total = int(level_pairs(response, wl).sum()) if method == "levels" else wl.size
     tick, stop = _progress_bar(total, progress)
     try:
         lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
                         eps=eps, kernel=source.kernel, model=model, method=method,
-                        progress=tick)
+                        refine=refine, progress=tick)
     finally:
         stop()
     _sampling_warnings(surface, lobe, ex, ey, wl, theta_i, window)
@@ -752,6 +759,7 @@ def brdf(
         "method": method,
         "window": window,
         "rtol": rtol,
+        "refine": int(refine or 1),
         "pixel_pitch_x_m": surface.pitch_x_m,
         "pixel_pitch_y_m": surface.pitch_y_m,
         "patch_size_x_m": surface.size_m[0],
