@@ -30,6 +30,8 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=40)
     parser.add_argument("--case", choices=("polished", "rough", "both"), default="both")
     parser.add_argument("--refine", type=int, default=None, help="override the automatic choice")
+    parser.add_argument("--ratios", default="0.026667,0.0002",
+                        help="comma-separated rho/s values (default 8 mm / 30 cm and 2e-4)")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
     n = args.size
@@ -40,7 +42,7 @@ def main() -> None:
              if args.case in (c[0], "both")]
     for name, rms, corr in cases:
         hm = synth.gaussian_random_surface((n, n), 0.1e-6, rms, corr, seed=1)
-        for ratio in (8e-3 / 0.3, 2e-4):
+        for ratio in (float(v) for v in args.ratios.split(",")):
             resp = FrequencyResponse.compute(hm, theta_i_rad=math.radians(30),
                                              wavelength_range_m=(wl.min(), wl.max()))
             refine = args.refine or _auto_refine(resp, ratio, wl.max(), "ball")
