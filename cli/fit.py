@@ -66,7 +66,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the values are the absolute BRDF in 1/sr (no free intensity scale)")
     p.add_argument("--incidence-offset", type=float, default=0.0, metavar="DEG",
                    help="fit a small incidence-angle offset up to this many degrees per data "
-                        "set (default 0: none)")
+                        "set (default 0: none); keep it small against the lobe's angular "
+                        "width: the model is interpolated between three incidences and a "
+                        "warning says when that errs by more than a tenth of the noise")
     p.add_argument("--kernel", choices=("ball", "disk"), default="ball", help="source model")
     p.add_argument("--window", choices=("hann", "blackman-harris", "tukey", "rectangular"),
                    default="hann", help="field window, as for 'scatterkit brdf' (default hann)")

@@ -12,6 +12,7 @@ import math
 import subprocess
 import sys
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -247,3 +248,169 @@ def test_fit_command_exits_2_on_bad_input(tmp_path, surface):
                      str(tmp_path / "p.nc")]) == 2
         assert main(["fit", str(tmp_path / "missing.csv"), "--surface", str(surf), "-o",
                      str(tmp_path / "p.nc")]) == 2
+
+
+# -- likelihoods, noise models, pool, incidence offset -----------------------------------------
+def _clean(surface, ratio, n=7):
+    """Noise-free band of a converged model: nodes 4x finer than those of fit (priors
+    1mm:2cm, 5cm:1m: u_max = 0.4), finest tier, so its binning error is 1/16 of fit's finest."""
+    u, v = _directions(n)
+    base = Measurement(THETA, 0.0, u, v, np.ones(u.size), None, [LAM], [1.0], name="sim")
+    model = ForwardModel.build(surface, base, u_max=0.4, bin_fraction=0.005, max_nodes=16384)
+    return base, model, model.band([ratio], tier=0)[0]
+
+
+def _fisher_sd_ln_ratio(model, ratio, info_weight):
+    """Fisher sd of ln(rho/s) with a free ln scale; info_weight = (dm/dtheta)^2 -> info."""
+    h = 1e-4
+    m = model.band([ratio], tier=0)[0]
+    dm = (model.band([ratio * (1 + h)], tier=0)[0] - model.band([ratio * (1 - h)], tier=0)[0])
+    jac = np.stack([dm / (2 * h), m], axis=1)  # d m / d ln u, d m / d ln scale
+    info = jac.T @ (info_weight[:, None] * jac)
+    return math.sqrt(np.linalg.inv(info)[0, 0])
+
+
+def test_poisson_likelihood_recovers_rho_over_s_from_photon_counts(surface):
+    ratio, peak = 0.02, 2e5
+    base, model, clean = _clean(surface, ratio)
+    lam = clean * (peak / clean.max())
+    counts = np.random.default_rng(7).poisson(lam).astype(float)
+    data = replace(base, value=counts)
+    res = fit(data, surface, prior_rho="1mm:2cm", prior_s="5cm:1m", likelihood="poisson",
+              seed=4, max_steps=6000)
+    assert res.converged and "ln_noise_0" not in res.names  # Poisson: no noise parameter
+    q = res.summary()["angular_radius"]
+    assert q["q2.5"] < ratio < q["q97.5"]
+    # the posterior width is the Fisher width of Poisson counts (information (dlam)^2 / lam);
+    # the sd of a few hundred effective draws is known to ~5 %
+    ln_u = np.log(res.samples["angular_radius"].ravel())
+    expected = _fisher_sd_ln_ratio(model, ratio, (peak / clean.max()) ** 2 / lam)
+    assert ln_u.std() == pytest.approx(expected, rel=0.2)
+    # the fitted scale is counts per unit model: peak / max(model) within its own error
+    ln_scale = res.samples["ln_scale_0"].ravel()
+    assert abs(np.median(ln_scale) - math.log(peak / clean.max())) < 4 * ln_scale.std()
+
+
+def test_poisson_likelihood_refuses_negative_counts(surface):
+    base, _, clean = _clean(surface, 0.02)
+    with pytest.raises(ScatterkitValueError, match="Poisson counts must be >= 0"):
+        fit(replace(base, value=clean - 2 * clean.max()), surface, prior_rho="1mm:2cm",
+            prior_s="5cm:1m", likelihood="poisson", max_steps=10)
+
+
+def test_absolute_noise_model_recovers_the_source_and_the_noise_level(surface):
+    ratio, level = 0.02, 0.002  # 0.2 % of the peak (at 0.5 % the wings carry no information
+    # and the posterior of rho/s turns non-Gaussian, needing far longer chains)
+    base, model, clean = _clean(surface, ratio)
+    sigma = level * clean.max()
+    value = clean + sigma * np.random.default_rng(11).standard_normal(clean.size)
+    data = replace(base, value=value)
+    res = fit(data, surface, prior_rho="1mm:2cm", prior_s="5cm:1m", noise="absolute", seed=5,
+              max_steps=8000)
+    assert res.converged and res.attrs["noise_model"] == "absolute"
+    q = res.summary()["angular_radius"]
+    assert q["q2.5"] < ratio < q["q97.5"]
+    # sigma = f max|data|: the noise posterior covers the true f (relative sd ~ 1/sqrt(2 n))
+    f = np.exp(res.samples["ln_noise_0"].ravel()) * np.max(np.abs(value)) / clean.max()
+    lo, hi = np.percentile(f, [0.5, 99.5])
+    assert lo < level < hi
+    # and the rho/s width matches the Fisher width of constant-sigma noise (up to the ~5 %
+    # Monte Carlo error of the sd, the ~10 % uncertainty of sigma estimated from 49 points and
+    # the realisation's own curvature)
+    ln_u = np.log(res.samples["angular_radius"].ravel())
+    expected = _fisher_sd_ln_ratio(model, ratio, np.full(clean.size, sigma**-2))
+    assert ln_u.std() == pytest.approx(expected, rel=0.25)
+    with pytest.raises(ScatterkitValueError, match="noise must be one of"):
+        fit(data, surface, noise="sqrt")
+
+
+def test_a_process_pool_gives_the_serial_chain(surface):
+    data = _simulated(surface, 0.02, seed=3)
+    kw = dict(prior_rho="1mm:2cm", prior_s="5cm:1m", seed=9, max_steps=300, check_every=100)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        serial = fit(data, surface, **kw)
+        pooled = fit(data, surface, n_processes=2, **kw)
+    # the log posterior of a walker depends on its position alone (not on how the walkers are
+    # split into batches), so with the same seed the chains agree to rounding
+    for name in ("source_radius_m", "source_distance_m", "angular_radius"):
+        assert np.allclose(serial.samples[name], pooled.samples[name], rtol=1e-10, atol=0)
+    assert np.allclose(serial.log_prob, pooled.log_prob, rtol=1e-10, atol=1e-9)
+
+
+def test_brdf_of_a_batch_does_not_depend_on_the_rest_of_the_batch(surface):
+    u, v = _directions(4)
+    m = Measurement(THETA, 0.0, u, v, np.ones(u.size), None, [LAM], [1.0])
+    model = ForwardModel.build(surface, m, u_max=0.4)
+    alone = model.band([0.02])[0]
+    mixed = model.band([0.02, 0.3, 0.005])
+    assert model.tier(0.02) != model.tier(0.3)
+    assert np.array_equal(mixed[0], alone)
+    assert np.array_equal(mixed[1], model.band([0.3])[0])
+
+
+def test_fit_chooses_radial_tiers_exact_to_a_tenth_of_the_noise(surface):
+    from scatterkit.inference import MODEL_TOLERANCE, model_error
+
+    data = _simulated(surface, 0.02, seed=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)  # the tiers are set before sampling
+        res = fit(data, surface, prior_rho="1mm:2cm", prior_s="5cm:1m", seed=1, max_steps=200)
+    assert res.attrs["model_error_sd"][0] <= MODEL_TOLERANCE
+    # the estimate of the error (m_t - m_0 + (m_1 - m_0) / 3) bounds the error against a
+    # converged model (nodes 4x finer, finest tier: 1/16 of the error of our finest), and by
+    # no more than twice its finest-tier term (the part that is an estimate, not a difference)
+    base, _, ref = _clean(surface, 0.02)
+    fitm = ForwardModel.build(surface, base, u_max=0.4)
+    sig = 0.02 * ref
+    est = model_error(fitm, 0.02, sig)
+    true = [np.linalg.norm((fitm.band([0.02], tier=t)[0] - ref) / sig) for t in range(5)]
+    true = np.asarray(true)
+    assert np.all(true <= est[:5]) and np.all(est[:5] <= true + 2 * est[0])
+
+
+@pytest.mark.parametrize("t", [0.5, -0.7])
+def test_incidence_offset_interpolation_matches_a_full_recompute(surface, t):
+    u, v = _directions(5)
+
+    def model_at(theta, offset=0.0):
+        m = Measurement(theta, 0.0, u, v, np.ones(u.size), None, [LAM], [1.0])
+        return ForwardModel.build(surface, m, incidence_offset_rad=offset, u_max=0.05)
+
+    ratio = 0.02
+    errors = []
+    for deg in (0.5, 0.25):
+        delta = math.radians(deg)
+        model = model_at(THETA, delta)
+        # the interpolation passes through its nodes
+        for j in (-1, 1):
+            assert np.allclose(model.band([ratio], [j * delta], tier=0)[0],
+                               model_at(THETA + j * delta).band([ratio], tier=0)[0],
+                               rtol=1e-12)
+        interp = model.band([ratio], [t * delta], tier=0)[0]
+        direct = model_at(THETA + t * delta).band([ratio], tier=0)[0]
+        errors.append(np.max(np.abs(interp - direct)) / np.max(direct))
+    # quadratic interpolation errs by t (t^2 - 1) / 6 delta^3 times the third derivative in
+    # theta_i: halving the node spacing must divide the error by at least 8, up to the
+    # O(delta^4) terms (measured: ~16, the shift of the lobe with theta_i dominates); and at
+    # 0.25 deg it is ~1e-4 of the peak
+    assert errors[0] / errors[1] > 6
+    assert errors[1] < 1e-3
+
+
+def test_fit_warns_when_the_incidence_interpolation_is_too_coarse_for_the_noise(surface):
+    from scatterkit.errors import ScatterkitWarning
+
+    data = _simulated(surface, 0.02, seed=3)
+    kw = dict(prior_rho="1mm:2cm", prior_s="5cm:1m", seed=1, max_steps=100, check_every=50)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # 1 deg: the lobe moves by ~its width between the nodes, ~200 noise sd (4 % of the peak)
+        fit(data, surface, incidence_offset_deg=1.0, **kw)
+        coarse = [str(w.message) for w in caught if "interpolation" in str(w.message)]
+        caught.clear()
+        # 0.1 deg gives ~0.2 noise sd (falling as delta^3): 0.03 deg is well inside 0.1
+        res = fit(data, surface, incidence_offset_deg=0.03, **kw)
+        fine = [str(w.message) for w in caught if "interpolation" in str(w.message)]
+    assert coarse and "smaller incidence offset" in coarse[0] and not fine
+    assert issubclass(ScatterkitWarning, Warning) and "incidence_offset_rad_0" in res.names

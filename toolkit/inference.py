@@ -74,9 +74,11 @@ __all__ = [
     "Prior",
     "fit",
     "measurement_from_lobe",
+    "model_error",
     "radial_profiles",
     "read_measurement",
     "simulate_measurement",
+    "tune_tiers",
     "write_measurement",
 ]
 
@@ -88,6 +90,12 @@ NOISE_MODELS = ("relative", "absolute")
 TAU_FACTOR = 50
 #: Fewer measured points than this (per data set) are refused.
 MIN_POINTS = 5
+#: Largest discretisation error of the forward model that :func:`fit` accepts, as the norm
+#: ||delta m / sigma|| over the points of a data set at the best-fitting source. A model error
+#: of norm e moves no parameter's estimate by more than e posterior standard deviations
+#: (projection of the error onto the model's gradient), so 0.1 leaves the coverage of the
+#: credible intervals at their stated levels (68 % -> 67.6 % at a worst-case 0.1-sd bias).
+MODEL_TOLERANCE = 0.1
 _CSV_COLUMNS = ("theta_o_deg", "phi_o_deg", "value")
 
 
@@ -661,6 +669,13 @@ class ForwardModel:
         Smaller side of the patch, metres.
     seconds : float
         Precomputation time.
+    bin_fraction : float
+        Finest node spacing as a fraction of the smallest coherence radius (see :meth:`build`).
+    tier_fraction : float
+        Node spacing, as a fraction of the coherence radius of each source, up to which
+        :meth:`brdf` coarsens the nodes by default (0: ``bin_fraction``). :func:`fit` sets it
+        from the noise of the data (:func:`tune_tiers`), so that the coarsening error stays far
+        below the width of the posterior.
     """
 
     profiles: np.ndarray
@@ -672,6 +687,7 @@ class ForwardModel:
     patch_size_m: float
     seconds: float
     bin_fraction: float = 0.02
+    tier_fraction: float = 0.0
 
     @classmethod
     def build(
@@ -713,7 +729,8 @@ class ForwardModel:
         bin_fraction : float
             Radial node spacing as a fraction of the smallest coherence radius
             :math:`x_0/(k_{\\max}u_{\\max})` (linear binning: relative error below 1e-3 at
-            0.02, see the tests), limited below by a sixteenth of the pitch.
+            0.02, see the tests), limited below by ``bin_fraction / 0.32`` pitches (a
+            sixteenth of the pitch at the default) and by ``max_nodes``.
         max_nodes : int
             Upper limit of the number of radial nodes.
 
@@ -732,7 +749,7 @@ class ForwardModel:
         d_min = KERNELS[kernel].first_zero / (2 * math.pi / float(wl.min()) * max(u_max, 1e-12))
         size = float(min(surface.size_m))
         diag = math.hypot(*surface.size_m)
-        step = max(bin_fraction * d_min, pitch / 16.0, diag / max_nodes)
+        step = max(bin_fraction * d_min, pitch * bin_fraction / 0.32, diag / max_nodes)
         if step > 0.05 * d_min:
             warnings.warn(
                 f"the radial nodes ({step * 1e6:.3g} um) are coarse against the smallest "
@@ -786,15 +803,35 @@ class ForwardModel:
         """Number of radial nodes."""
         return int(self.profiles.shape[-1])
 
-    def tier(self, ratio_max: float) -> int:
-        """Coarsest radial tier whose node spacing is within ``bin_fraction`` d_c(ratio_max)."""
+    def coherence_radius(self, ratio: float) -> float:
+        """Smallest coherence radius :math:`x_0/(k_{\\max}u)` of the band, metres."""
         from .source import KERNELS
 
+        return KERNELS[self.kernel].first_zero / (float(self.wavenumbers_per_m.max()) * ratio)
+
+    def tier(self, ratio_max: float, fraction: float | None = None) -> int:
+        """Coarsest radial tier whose node spacing is within ``fraction`` d_c(ratio_max).
+
+        ``fraction`` defaults to ``tier_fraction`` (``bin_fraction`` where that is 0).
+        """
         if not ratio_max > 0:
             return len(self._tiers) - 1
-        d_c = KERNELS[self.kernel].first_zero / (float(self.wavenumbers_per_m.max()) * ratio_max)
-        t = math.floor(math.log2(max(self.bin_fraction * d_c / self.radial_step_m, 1.0)))
+        frac = fraction or self.tier_fraction or self.bin_fraction
+        d_c = self.coherence_radius(ratio_max)
+        t = math.floor(math.log2(max(frac * d_c / self.radial_step_m, 1.0)))
         return min(t, len(self._tiers) - 1)
+
+    def _tier_array(self, ratio: np.ndarray) -> np.ndarray:
+        """:meth:`tier` of each element of ``ratio`` (vectorised)."""
+        from .source import KERNELS
+
+        frac = self.tier_fraction or self.bin_fraction
+        k = float(self.wavenumbers_per_m.max())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = frac * KERNELS[self.kernel].first_zero / (k * ratio * self.radial_step_m)
+            t = np.floor(np.log2(np.maximum(np.where(ratio > 0, x, np.inf), 1.0)))
+        return np.minimum(np.nan_to_num(t, posinf=len(self._tiers) - 1),
+                          len(self._tiers) - 1).astype(int)
 
     def coherence(self, ratio: np.ndarray, tier: int = 0) -> np.ndarray:
         """:math:`\\mu(k_l u r_b)` for a batch of :math:`u`: shape (n_batch, n_wl, n_r)."""
@@ -814,16 +851,31 @@ class ForwardModel:
         offset_rad : (n_batch,) array_like of float, optional
             Incidence offsets, rad (needs a model built with ``incidence_offset_rad``).
         tier : int, optional
-            Radial tier (node spacing ``2**tier`` times the finest); by default the coarsest
-            that keeps the spacing within ``bin_fraction`` of the coherence radius of the
-            largest ``ratio`` in the batch, so that small sources cost few nodes.
+            Radial tier (node spacing ``2**tier`` times the finest); by default, for each
+            source of the batch separately, the coarsest that keeps the spacing within
+            ``tier_fraction`` of its coherence radius (:meth:`tier`), so that small sources
+            cost few nodes and the value for one source does not depend on the rest of the
+            batch (a log posterior must be a function of the walker's position alone).
 
         Returns
         -------
         (n_batch, n_dir, n_wl) ndarray of float
         """
         ratio = np.atleast_1d(np.asarray(ratio, dtype=float))
-        tier = self.tier(float(np.max(ratio))) if tier is None else int(tier)
+        if tier is not None:
+            return self._brdf_tier(ratio, offset_rad, int(tier))
+        tiers = self._tier_array(ratio)
+        if np.all(tiers == tiers[0]):
+            return self._brdf_tier(ratio, offset_rad, int(tiers[0]))
+        off = None if offset_rad is None else np.broadcast_to(
+            np.asarray(offset_rad, float), ratio.shape)
+        out = np.empty((ratio.size, *self.profiles.shape[1:3]))
+        for t in np.unique(tiers):
+            sel = tiers == t
+            out[sel] = self._brdf_tier(ratio[sel], None if off is None else off[sel], int(t))
+        return out
+
+    def _brdf_tier(self, ratio: np.ndarray, offset_rad: Any, tier: int) -> np.ndarray:
         mu = self.coherence(ratio, tier)  # (B, L, R)
         # BLAS: (C, L, J, R) @ (L, R, B) -> (C, L, J, B), then (B, C, J, L)
         prof = self._tiers[tier]
@@ -843,6 +895,59 @@ class ForwardModel:
     def band(self, ratio: Any, offset_rad: Any = None, *, tier: int | None = None) -> np.ndarray:
         """Band-weighted BRDF :math:`m_j = \\sum_l w_l f_{jl}`, (n_batch, n_dir), 1/sr."""
         return self.brdf(ratio, offset_rad, tier=tier) @ self.spectral_weights
+
+
+def model_error(model: ForwardModel, ratio: float, sigma: np.ndarray, *, offset_rad: Any = None,
+                scale: float = 1.0) -> np.ndarray:
+    """Estimated discretisation error ||delta m / sigma|| of each radial tier at one source.
+
+    The error of tier t is estimated as ``m_t - m_0`` plus the error of the finest tier itself,
+    ``(m_1 - m_0) / 3`` (linear binning converges as the square of the node spacing, so
+    ``e_1 = 4 e_0`` and ``m_1 - m_0 = 3 e_0``).
+
+    Parameters
+    ----------
+    model : ForwardModel
+        The model.
+    ratio : float
+        rho/s of the source.
+    sigma : (n_dir,) ndarray
+        Noise standard deviation of each point (unit of ``scale * band``).
+    offset_rad : float, optional
+        Incidence offset.
+    scale : float
+        Intensity scale of the data.
+
+    Returns
+    -------
+    (n_tiers,) ndarray of float
+        The error norm of each tier (tier 0 included).
+    """
+    off = None if offset_rad is None else [float(offset_rad)]
+    n_t = len(model._tiers)
+    m = np.stack([model.band([ratio], off, tier=t)[0] for t in range(n_t)]) * scale
+    sig = np.asarray(sigma, float)
+    e0 = 0.0 if n_t < 2 else float(np.linalg.norm((m[1] - m[0]) / sig)) / 3.0
+    return np.array([e0] + [float(np.linalg.norm((m[t] - m[0]) / sig)) + e0
+                            for t in range(1, n_t)])
+
+
+def tune_tiers(model: ForwardModel, ratio: float, sigma: np.ndarray, *,
+               tolerance: float = MODEL_TOLERANCE, offset_rad: Any = None,
+               scale: float = 1.0) -> tuple[ForwardModel, float]:
+    """The model with the coarsest tiers whose error at ``ratio`` is within ``tolerance``.
+
+    Returns the model with ``tier_fraction`` set (the node spacing, in coherence radii, of the
+    chosen tier at ``ratio``; larger sources then get proportionally finer tiers) and the
+    error norm of that tier (see :func:`model_error`); the error of the finest tier where no
+    tier meets the tolerance.
+    """
+    err = model_error(model, ratio, sigma, offset_rad=offset_rad, scale=scale)
+    ok = np.flatnonzero(err <= tolerance)
+    # never coarser than the default (bin_fraction) tier: the walkers move away from ratio
+    t = min(int(ok.max()) if ok.size else 0, model.tier(ratio, fraction=model.bin_fraction))
+    frac = model.radial_step_m * 2**t / model.coherence_radius(ratio) * (1.0 + 1e-9)
+    return replace(model, tier_fraction=frac), float(err[t])
 
 
 # -- priors ----------------------------------------------------------------------------------
@@ -1131,7 +1236,10 @@ class FitResult:
         Each of ``source_radius_m``, ``source_distance_m``, ``angular_radius`` and
         ``coherence_radius_m`` maps to ``{"median", "q2.5", "q16", "q84", "q97.5"}``; plus
         ``tau`` (per sampled coordinate, steps), ``n_steps``, ``acceptance_fraction``,
-        ``converged``, ``ess``, ``burn_in``, ``thin`` and ``identifiability``.
+        ``converged``, ``ess``, ``burn_in``, ``thin``, ``identifiability`` and
+        ``model_error_sd`` (per data set, the forward model's discretisation error at the
+        best fit as the norm of its residual in noise standard deviations; below
+        ``MODEL_TOLERANCE``).
         """
         out: dict[str, Any] = {}
         for name in self.SUMMARY_VARIABLES:
@@ -1147,6 +1255,8 @@ class FitResult:
         out["ess"] = {k: float(v) for k, v in self.ess.items()}
         out["converged"] = bool(self.converged)
         out["identifiability"] = self.identifiability
+        if "model_error_sd" in self.attrs:
+            out["model_error_sd"] = [float(e) for e in self.attrs["model_error_sd"]]
         if self.message:
             out["warning"] = self.message
         return out
@@ -1285,9 +1395,12 @@ def _initial_point(logp: _LogPosterior, rng: np.random.Generator) -> np.ndarray:
             x[:, blk.offset] = 0.0
         model = logp.models[i].band(np.clip(u[keep, i], 0, 0.999999))
         if blk.scale is not None:
-            w = 1.0 / (d.sigma**2 if d.sigma is not None else np.maximum(d.value, 1e-300) ** 2)
-            if d.sigma is None and logp.likelihood == "gaussian" and logp.noise == "absolute":
+            if d.sigma is not None:
+                w = 1.0 / d.sigma**2
+            elif logp.likelihood == "gaussian" and logp.noise == "absolute":
                 w = np.ones_like(d.value)
+            else:  # relative noise (or Poisson counts): weight by the data's own size
+                w = 1.0 / np.maximum(np.abs(d.value), 1e-150 * np.max(np.abs(d.value))) ** 2
             num = (model * d.value * w).sum(1)
             den = (model * model * w).sum(1)
             sc = np.where((num > 0) & (den > 0), num / np.where(den > 0, den, 1), 1.0)
@@ -1316,6 +1429,73 @@ def _initial_point(logp: _LogPosterior, rng: np.random.Generator) -> np.ndarray:
     res = optimize.minimize(neg, best, method="Nelder-Mead",
                             options={"maxiter": 400 * logp.ndim, "xatol": 1e-4, "fatol": 1e-3})
     return res.x if res.fun < neg(best) else best
+
+
+def _point_sigma(logp: _LogPosterior, x: np.ndarray, i: int) -> np.ndarray:
+    """Noise standard deviation of each point of data set i at the parameters x (n_dim,)."""
+    d, blk = logp.data[i], logp.blocks[i]
+    mod = logp.predict(x[None, :], i)[0]
+    if logp.likelihood == "poisson":
+        return np.sqrt(np.maximum(mod, 1.0))
+    if d.sigma is not None:
+        return d.sigma
+    f = math.exp(float(x[blk.noise]))  # type: ignore[index]
+    if logp.noise == "relative":
+        return f * (np.abs(mod) + 1e-6 * np.max(np.abs(d.value)))
+    return np.full(d.size, f * float(np.max(np.abs(d.value))))
+
+
+def _tune_models(logp: _LogPosterior, best: np.ndarray,
+                 build: Callable[..., ForwardModel]) -> list[float]:
+    """Make each forward model exact to MODEL_TOLERANCE (in noise units) at the best point.
+
+    Picks the coarsest radial tier whose discretisation error is within the tolerance and, if
+    even the finest nodes miss it, rebuilds the model with finer nodes (a quarter of the
+    spacing: a sixteenth of the error). With an incidence offset, checks the quadratic
+    interpolation in theta_i against a full recompute half-way between its nodes (where its
+    error is largest but for the ends) and warns if it errs by more than the tolerance.
+    Returns the error norms (||delta m / sigma||) of the radial binning.
+    """
+    errors = []
+    u = logp.ratios(best[None, :])[0]
+    for i, d in enumerate(logp.data):
+        blk = logp.blocks[i]
+        off = float(best[blk.offset]) if blk.offset is not None else None
+        scale = math.exp(float(best[blk.scale])) if blk.scale is not None else 1.0
+        sigma = _point_sigma(logp, best, i)
+        model = logp.models[i]
+        tuned, err = tune_tiers(model, float(u[i]), sigma, offset_rad=off, scale=scale)
+        bin_fraction = model.bin_fraction
+        while err > MODEL_TOLERANCE and bin_fraction > 0.02 / 64:
+            bin_fraction /= 4
+            finer = build(d, bin_fraction)
+            if finer.radial_step_m >= 0.99 * model.radial_step_m:
+                break  # limited by the pitch or max_nodes
+            model = finer
+            tuned, err = tune_tiers(model, float(u[i]), sigma, offset_rad=off, scale=scale)
+        if err > MODEL_TOLERANCE:
+            warnings.warn(
+                f"{d.name or f'data set {i}'}: the forward model's discretisation error is "
+                f"{err:.2g} noise standard deviations (norm over the points), more than "
+                f"{MODEL_TOLERANCE}: the posterior may be biased by up to that many standard "
+                "deviations", ScatterkitWarning, stacklevel=3)
+        if tuned.incidence_step_rad > 0:
+            half = 0.5 * tuned.incidence_step_rad
+            direct = build(replace(d, theta_i_rad=d.theta_i_rad + half), tuned.bin_fraction,
+                           0.0).band([float(u[i])], tier=0)[0]
+            interp = tuned.band([float(u[i])], [half], tier=0)[0]
+            e_inc = float(np.linalg.norm((interp - direct) * scale / sigma))
+            if e_inc > MODEL_TOLERANCE:
+                warnings.warn(
+                    f"{d.name or f'data set {i}'}: the interpolation of the forward model "
+                    f"between incidences {math.degrees(tuned.incidence_step_rad):.3g} deg "
+                    f"apart errs by {e_inc:.2g} noise standard deviations (norm over the "
+                    f"points) half-way, more than {MODEL_TOLERANCE}: fit a smaller incidence "
+                    "offset (the error falls as its cube or faster)",
+                    ScatterkitWarning, stacklevel=3)
+        logp.models[i] = tuned
+        errors.append(err)
+    return errors
 
 
 def _initial_ensemble(logp: _LogPosterior, best: np.ndarray, n_walkers: int, degenerate: bool,
@@ -1484,13 +1664,20 @@ def fit(
             "own speckle/diffraction pattern whatever the source; use a larger patch")
     theta_off = math.radians(float(incidence_offset_deg))
     rng = np.random.default_rng(seed)
-    models = [ForwardModel.build(surface, d, material=material, u_max=u_max, window=window,
-                                 rtol=rtol, kernel=kernel, incidence_offset_rad=theta_off)
-              for d in data]
+
+    def build(d: Measurement, bin_fraction: float = 0.02,
+              incidence_offset_rad: float | None = None) -> ForwardModel:
+        off = theta_off if incidence_offset_rad is None else incidence_offset_rad
+        return ForwardModel.build(surface, d, material=material, u_max=u_max, window=window,
+                                  rtol=rtol, kernel=kernel, incidence_offset_rad=off,
+                                  bin_fraction=bin_fraction)
+
+    models = [build(d) for d in data]
     logp = _LogPosterior(models, data, offsets, p_rho, p_s, likelihood, noise, theta_off,
                          u_max)
     degenerate = bool(np.unique(offsets).size == 1)
     best = _initial_point(logp, rng)
+    model_errors = _tune_models(logp, best, build)
     ndim = logp.ndim
     if n_walkers < 2 * ndim:
         raise ScatterkitValueError(f"n_walkers must be at least 2 x {ndim} parameters")
@@ -1585,9 +1772,10 @@ def fit(
                "window": window, "distance_offsets_m": offsets.tolist(),
                "prior_rho": f"{p_rho.kind}:{p_rho.a:.6g}:{p_rho.b:.6g}",
                "prior_s": f"{p_s.kind}:{p_s.a:.6g}:{p_s.b:.6g}",
-               "radial_nodes": models[0].n_nodes,
-               "radial_step_m": models[0].radial_step_m,
-               "precompute_s": float(sum(m.seconds for m in models))},
+               "radial_nodes": logp.models[0].n_nodes,
+               "radial_step_m": logp.models[0].radial_step_m,
+               "model_error_sd": model_errors,
+               "precompute_s": float(sum(m.seconds for m in logp.models))},
     )
 
 
