@@ -94,9 +94,10 @@ def main() -> None:
     warnings.simplefilter("ignore")
     n = args.size
     src = NaturalSource(8e-3, 0.30, theta_i_rad=math.radians(30))
-    src2 = NaturalSource(5e-3, 0.30, theta_i_rad=math.radians(30))
+    # a second source of similar angular size (same smoothing grid): rho 8 mm at 25 cm
+    src2 = NaturalSource(8e-3, 0.25, theta_i_rad=math.radians(30))
     print(f"2-core benchmark: {n}x{n} map, pitch 0.1 um, 32 wavelengths, theta_i 30 deg, "
-          f"{args.resolution}^2 directions, rho 8 mm, s 30 cm (new source: rho 5 mm)")
+          f"{args.resolution}^2 directions, rho 8 mm, s 30 cm (new source: rho 8 mm, s 25 cm)")
     if args.case in ("polished", "both"):
         hm = synth.gaussian_random_surface((n, n), 0.1e-6, 5e-9, 1e-6, seed=1)
         run_case("polished (rms 5 nm)", hm, src, src2, args.resolution)
