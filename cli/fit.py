@@ -76,6 +76,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="wavelength at which the coherence radius is reported (default 550nm)")
     p.add_argument("--processes", type=int, default=0,
                    help="worker processes for the log-probability (default 0: none)")
+    p.add_argument("--separately", action="store_true",
+                   help="fit each DATA on its own (independent sources) instead of jointly; "
+                        "outputs get the data file's name: posterior.nc -> posterior_DATA.nc")
+    p.add_argument("--workers", type=int, default=0,
+                   help="with --separately: local worker processes (default 0: in-process)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --separately: run the fits on this Dask scheduler")
     p.add_argument("-o", "--output", required=True, help="posterior netCDF (posterior.nc)")
     p.add_argument("--summary-json", metavar="JSON", help="write the summary table as JSON")
     p.add_argument("--corner", metavar="PNG", help="write a corner plot")
@@ -101,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
             f"--distance-offsets gives {len(args.distance_offsets)} values for {len(data)} "
             "data sets")
     hm = preprocess(args, read_surface(args, args.surface))
+    if args.separately:
+        return _run_separately(args, data, hm)
+    if args.workers or args.scheduler:
+        raise ScatterkitValueError("--workers and --scheduler apply to --separately fits only")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         result = fit(data, hm, material=args.material,
@@ -139,4 +150,46 @@ def run(args: argparse.Namespace) -> int:
               f"acceptance {summary['acceptance_fraction']:.2f}, ESS(rho/s) "
               f"{summary['ess']['angular_radius']:.0f}, converged: {summary['converged']}")
         print(result.identifiability)
+    return 0
+
+
+def _named(path: str | None, data_path: str) -> str | None:
+    """``posterior.nc`` + ``run3.csv`` -> ``posterior_run3.nc`` (None stays None)."""
+    if not path:
+        return None
+    from pathlib import Path
+
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}_{Path(data_path).stem}{p.suffix}"))
+
+
+def _run_separately(args: argparse.Namespace, data: list, hm) -> int:
+    from scatterkit.inference import fit_separately
+
+    if args.distance_offsets is not None:
+        from scatterkit.errors import ScatterkitValueError
+
+        raise ScatterkitValueError("--distance-offsets joins data sets; it cannot be combined "
+                                   "with --separately")
+    outputs = [{"posterior": _named(args.output, d), "corner": _named(args.corner, d)}
+               for d in args.data]
+    summaries = fit_separately(
+        data, hm, outputs=outputs, scheduler=args.scheduler, workers=args.workers,
+        material=args.material, prior_rho=args.prior_rho, prior_s=args.prior_s,
+        n_walkers=args.walkers, max_steps=args.max_steps, check_every=args.check_every,
+        seed=args.seed, likelihood=args.likelihood, noise=args.noise,
+        incidence_offset_deg=args.incidence_offset, kernel=args.kernel, window=args.window,
+        reference_wavelength_m=args.coherence_wavelength, n_processes=args.processes)
+    for path, summary in zip(args.data, summaries, strict=True):
+        summary["data"] = path
+        for message in summary.get("warnings", []):
+            print(f"scatterkit: warning: {path}: {message}", file=sys.stderr)
+    if args.summary_json:
+        with open(args.summary_json, "w", encoding="utf-8") as f:
+            json.dump(summaries, f, indent=2)
+    if args.json:
+        print(json.dumps(summaries, indent=2))
+    elif not args.quiet:
+        for path, summary in zip(args.data, summaries, strict=True):
+            print(f"{path}: " + _line("rho/s", summary["angular_radius"], ""))
     return 0

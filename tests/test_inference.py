@@ -414,3 +414,42 @@ def test_fit_warns_when_the_incidence_interpolation_is_too_coarse_for_the_noise(
         fine = [str(w.message) for w in caught if "interpolation" in str(w.message)]
     assert coarse and "smaller incidence offset" in coarse[0] and not fine
     assert issubclass(ScatterkitWarning, Warning) and "incidence_offset_rad_0" in res.names
+
+
+def test_independent_fits_run_on_the_table_executor_with_identical_results(surface, tmp_path):
+    from scatterkit.inference import fit_separately
+
+    data = [_simulated(surface, 0.015, seed=5), _simulated(surface, 0.03, seed=6)]
+    kw = dict(prior_rho="1mm:2cm", prior_s="5cm:1m", seed=2, max_steps=3000)
+    outputs = [{"posterior": str(tmp_path / f"p{i}.nc"), "corner": None} for i in range(2)]
+    serial = fit_separately(data, surface, outputs=outputs, workers=0, **kw)
+    pooled = fit_separately(data, surface, workers=2, **kw)
+    for truth, a, b in zip((0.015, 0.03), serial, pooled, strict=True):
+        q = a["angular_radius"]
+        assert q["q2.5"] < truth < q["q97.5"]
+        # the same seed on a worker process gives the same chain
+        assert b["angular_radius"]["median"] == pytest.approx(q["median"], rel=1e-10)
+    assert (tmp_path / "p0.nc").is_file() and (tmp_path / "p1.nc").is_file()
+
+
+def test_fit_command_fits_data_sets_separately(surface, tmp_path, capsys):
+    from scatterkit.inference import write_measurement
+
+    surf = tmp_path / "s.x3p"
+    write(surface, surf)
+    paths = []
+    for name, ratio, seed in (("a", 0.015, 5), ("b", 0.03, 6)):
+        paths.append(tmp_path / f"{name}.csv")
+        write_measurement(paths[-1], _simulated(surface, ratio, seed=seed))
+    code = main(["fit", *map(str, paths), "--surface", str(surf), "--separately",
+                 "--prior-rho", "1mm:2cm", "--prior-s", "5cm:1m", "--seed", "2",
+                 "--max-steps", "3000", "-o", str(tmp_path / "post.nc"),
+                 "--summary-json", str(tmp_path / "all.json"), "-q"])
+    assert code == 0
+    summaries = json.loads((tmp_path / "all.json").read_text())
+    assert [s["data"] for s in summaries] == [str(p) for p in paths]
+    assert (tmp_path / "post_a.nc").is_file() and (tmp_path / "post_b.nc").is_file()
+    assert summaries[0]["angular_radius"]["median"] < summaries[1]["angular_radius"]["median"]
+    # joining options make no sense for independent fits
+    assert main(["fit", *map(str, paths), "--surface", str(surf), "--separately",
+                 "--distance-offsets", "0,10cm", "-o", str(tmp_path / "x.nc"), "-q"]) == 2

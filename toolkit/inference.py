@@ -1820,3 +1820,70 @@ def _bar(enabled: bool, total: int) -> tuple[Any, Any]:
     task = bar.add_task("mcmc", total=total)
     bar.start()
     return bar, task
+
+
+def _fit_and_write(measurement: Measurement, surface: Any, outputs: dict[str, str | None],
+                   fit_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """One independent fit, run in a worker: writes its files, returns its summary."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = fit(measurement, surface, **fit_kwargs)
+    if outputs.get("posterior"):
+        result.to_netcdf(outputs["posterior"])
+    if outputs.get("corner"):
+        result.corner_plot(outputs["corner"])
+    summary = result.summary()
+    summary["warnings"] = [str(w.message) for w in caught]
+    summary["identifiability"] = result.identifiability
+    return summary
+
+
+def fit_separately(
+    data: Sequence[Measurement],
+    surface: Any,
+    *,
+    outputs: Sequence[dict[str, str | None]] | None = None,
+    scheduler: str | Any | None = None,
+    workers: int | None = 0,
+    **fit_kwargs: Any,
+) -> list[dict[str, Any]]:
+    """Fit several data sets independently (one posterior each), in parallel.
+
+    The executor is the one of the BRDF tables (:func:`scatterkit.tables.make_executor`):
+    in-process (``workers=0``, default), local processes (``workers=N``) or an existing Dask
+    cluster (``scheduler=ADDRESS``). The surface is sent to each worker once.
+
+    Parameters
+    ----------
+    data : sequence of Measurement
+        The data sets; each is fitted on its own (no shared source distance).
+    surface : HeightMap
+        The known patch.
+    outputs : sequence of dict, optional
+        Per data set, the files to write: ``{"posterior": path, "corner": path}`` (either may
+        be None).
+    scheduler, workers
+        Executor choice, as for :func:`scatterkit.tables.make_executor`.
+    **fit_kwargs
+        Passed to :func:`fit` (priors, walkers, steps, seed, ...). ``progress`` is forced off.
+
+    Returns
+    -------
+    list of dict
+        The :meth:`FitResult.summary` of each fit, in the order of ``data``, with its warnings
+        and identifiability statement.
+    """
+    from .tables import make_executor
+
+    data = list(data)
+    if not data:
+        raise ScatterkitValueError("fit_separately needs at least one data set")
+    outputs = list(outputs) if outputs is not None else [{} for _ in data]
+    if len(outputs) != len(data):
+        raise ScatterkitValueError(f"{len(outputs)} output sets for {len(data)} data sets")
+    fit_kwargs = {**fit_kwargs, "progress": False}
+    with make_executor(scheduler=scheduler, workers=workers) as ex:
+        shared = ex.share(surface)
+        futures = [ex.submit(_fit_and_write, m, shared, dict(o), fit_kwargs)
+                   for m, o in zip(data, outputs, strict=True)]
+        return [f.result() for f in futures]
