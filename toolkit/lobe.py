@@ -738,7 +738,8 @@ def brdf(
                         refine=refine, progress=tick)
     finally:
         stop()
-    _sampling_warnings(surface, lobe, ex, ey, wl, theta_i, window)
+    resolvable = _resolvable_fraction(lobe.valid, ex, ey)
+    _sampling_warnings(surface, resolvable, wl, theta_i, window)
     spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
     values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
     xyz = brdf_to_xyz(values, sampling, spectrum)
@@ -809,7 +810,7 @@ def brdf(
                        {"units": "1", "long_name": "directional-hemispherical reflectance"}),
             "albedo_specular": ("wavelength", lobe.albedo_specular,
                                 {"units": "1", "long_name": "specular (coherent) reflectance"}),
-            "resolvable_fraction": ("wavelength", _resolvable_fraction(lobe.valid, ex, ey),
+            "resolvable_fraction": ("wavelength", resolvable,
                                     {"units": "1", "long_name": "fraction of the propagating "
                                      "directions inside the resolvable cone"}),
             "n": ("wavelength", index.real, {"units": "1", "long_name": "refractive index"}),
@@ -826,10 +827,9 @@ def brdf(
 _WINDOW_BANDWIDTH = {"rectangular": 1.0, "tukey": 1.2, "hann": 1.5, "blackman-harris": 2.0}
 
 
-def _sampling_warnings(surface: HeightMap, lobe: Lobe, ex: np.ndarray, ey: np.ndarray,
-                       wl: np.ndarray, theta_i: float, window: str) -> None:
+def _sampling_warnings(surface: HeightMap, frac: np.ndarray, wl: np.ndarray, theta_i: float,
+                       window: str) -> None:
     """Warn when the pitch cuts the hemisphere or the patch is too small for grazing light."""
-    frac = _resolvable_fraction(lobe.valid, ex, ey)
     if frac.size and float(frac.min()) < 0.99:
         need = float(wl.min()) / (2.0 * (1.0 + math.sin(theta_i)))
         warnings.warn(
