@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "plot": "plot",
     "fit": "fit",
     "simulate-measurement": "simulate",
+    "render": "render",
 }
 
 

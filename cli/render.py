@@ -1,0 +1,83 @@
+"""``scatterkit render SCENE.toml -o image.exr``: the coherence-tracking path tracer.
+
+A thin wrapper over :func:`scatterkit.render.render` and :func:`scatterkit.render.save_render`;
+the scene format is documented in :mod:`scatterkit.render.scene`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+
+def parse_duration(text: str) -> float:
+    """``"90"`` or ``"90s"``, ``"5m"``, ``"1h30m"`` -> seconds."""
+    t = text.strip().lower()
+    if re.fullmatch(r"\d+(\.\d*)?", t):
+        return float(t)
+    parts = re.findall(r"(\d+(?:\.\d*)?)\s*(h|min|m|s)", t)
+    if not parts or "".join(a + b for a, b in parts) != t.replace(" ", ""):
+        raise argparse.ArgumentTypeError(
+            f"not a duration: {text!r} (use e.g. 90s, 5m or 1h30m)")
+    scale = {"h": 3600.0, "min": 60.0, "m": 60.0, "s": 1.0}
+    seconds = sum(float(a) * scale[b] for a, b in parts)
+    if not seconds > 0:
+        raise argparse.ArgumentTypeError(f"the time limit must be positive, got {text!r}")
+    return seconds
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return v
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "render", help="render a TOML scene with coherence-tracking light tracing",
+        description="Trace light paths from the natural sources of a TOML scene, carrying the "
+                    "coherence state of each path, and write an HDR image (EXR, linear sRGB), a "
+                    "tone-mapped PNG and a netCDF file with the spectral radiance.")
+    p.add_argument("scene", help="scene file (TOML; see the scatterkit.render.scene docs)")
+    p.add_argument("-o", "--output", required=True, help="output image (.exr or .nc)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--spp", type=_positive, default=None,
+                   help="light paths per pixel (default: the scene's [render] spp)")
+    g.add_argument("--time", type=parse_duration, default=None, metavar="DURATION",
+                   help="render for this long instead (e.g. 90s, 5m)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
+    p.add_argument("--exposure", type=_positive, default=None,
+                   help="PNG exposure multiplier (default: automatic key)")
+    p.add_argument("--check", action="store_true",
+                   help="load and check the scene, print a summary and stop")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from scatterkit.render import load_scene, render, save_render
+
+    scene = load_scene(args.scene)
+    if args.check:
+        if not args.quiet:
+            st = scene.settings
+            print(f"{args.scene}: {len(scene.sources)} sources, {len(scene.objects)} objects, "
+                  f"{len(scene.materials)} materials, {st.width}x{st.height}, "
+                  f"{st.wavelengths.size} wavelength bins: OK")
+        return 0
+    ds = render(scene, spp=args.spp, time_s=args.time, seed=args.seed,
+                progress=None if not args.quiet else False)
+    written = save_render(ds, args.output, exposure=args.exposure)
+    if not args.quiet:
+        a = ds.attrs
+        noise = a["median_relative_noise"]
+        print(f"{a['light_paths']:.4g} light paths ({a['light_paths_per_pixel']:.3g} per pixel) "
+              f"in {a['trace_time_s']:.1f} s: {a['paths_per_second'] / 1e6:.3g} Mpaths/s; "
+              f"median relative noise of lit pixels "
+              f"{'n/a' if noise != noise else f'{100 * noise:.2g} %'}")
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0

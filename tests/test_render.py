@@ -1,0 +1,204 @@
+"""The coherence-tracking path tracer against closed forms, and its reproducibility.
+
+Mirrors :mod:`scatterkit.render.engine` and :mod:`scatterkit.render.integrator`.
+Tolerances come from the Monte Carlo standard errors the renderer reports (from the spread of
+its batches), not from fixed margins.
+"""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from scatterkit.render import load_scene, render
+
+PLANE_SCENE = """
+[render]
+width = {w}
+height = {h}
+spp = {spp}
+camera_spp = 4
+max_depth = {depth}
+wavelengths = "400nm:700nm:8"
+seed = 3
+
+[camera]
+position = [0.0, -0.25, 0.25]
+look_at = [0.0, 0.0, 0.0]
+fov_deg = 50
+
+[[source]]
+position = [0.03, 0.02, 0.08]
+radius = "1 cm"
+spectrum = "D65"
+radiance = 2.0
+
+[material.white]
+type = "diffuse"
+albedo = {albedo}
+
+[[object]]
+shape = "rect"
+center = [0.0, 0.0, 0.0]
+size = [0.6, 0.6]
+material = "white"
+"""
+
+
+def _scene(tmp_path, text, **kw):
+    path = tmp_path / "scene.toml"
+    path.write_text(textwrap.dedent(text.format(**kw)))
+    return load_scene(path)
+
+
+def _plane_hits(scene, w, h):
+    """World point on z = 0 seen through each pixel centre, and a mask of valid pixels."""
+    cam = scene.camera
+    pos = np.asarray(cam.position, float)
+    fwd = np.asarray(cam.look_at, float) - pos
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, np.asarray(cam.up, float))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    tw = math.tan(math.radians(cam.fov_deg) / 2)
+    th = tw * h / w
+    xs = (2 * (np.arange(w) + 0.5) / w - 1) * tw
+    ys = (1 - 2 * (np.arange(h) + 0.5) / h) * th
+    d = fwd + xs[None, :, None] * right + ys[:, None, None] * up
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    t = -pos[2] / d[..., 2]
+    p = pos + t[..., None] * d
+    inside = (t > 0) & (np.abs(p[..., 0]) < 0.3) & (np.abs(p[..., 1]) < 0.3)
+    return p, inside
+
+
+def test_irradiance_under_spherical_source(tmp_path):
+    """A Lambertian plane under a spherical source of radiance L, radius R, whose centre is at
+    distance D and angle theta from the normal, has radiance a L (R/D)^2 cos(theta) (exact
+    while the whole sphere is above the plane)."""
+    w, h = 48, 36
+    scene = _scene(tmp_path, PLANE_SCENE, w=w, h=h, spp=400, depth=1, albedo=0.5)
+    ds = render(scene, progress=False)
+    y = ds["XYZ"].sel(channel="Y").values
+    se = ds["Y_stderr"].values
+    p, inside = _plane_hits(scene, w, h)
+    src = scene.sources[0]
+    c = np.asarray(src.position)
+    r = src.radius_m
+    v = c - p
+    dist = np.linalg.norm(v, axis=-1)
+    expected = 0.5 * src.radiance * (r / dist) ** 2 * (v[..., 2] / dist)
+    # exclude the pixels where the source sphere is in front of the plane
+    to_src = c - np.asarray(scene.camera.position)
+    cam_d = p - np.asarray(scene.camera.position)
+    cam_d /= np.linalg.norm(cam_d, axis=-1, keepdims=True)
+    along = cam_d @ to_src
+    miss = np.linalg.norm(to_src - along[..., None] * cam_d, axis=-1) > 1.5 * r
+    m = inside & miss
+    assert m.sum() > 0.8 * inside.sum()
+    z = (y[m] - expected[m]) / se[m]
+    # per-pixel errors are Monte Carlo noise: chi^2 per pixel ~ 1, no mean offset
+    assert 0.7 < float(np.mean(z**2)) < 1.4
+    rel = (y[m] - expected[m]) / expected[m]
+    mean_se = float(np.sqrt(np.sum((se[m] / expected[m]) ** 2)) / m.sum())
+    # the pixel-centre evaluation of a smooth field adds a bias below 1e-3 at this sampling
+    assert abs(float(np.mean(rel))) < 4 * mean_se + 1e-3
+
+
+def test_source_seen_directly_has_its_radiance(tmp_path):
+    """Pixels wholly inside the image of the source show exactly its radiance (Y)."""
+    w, h = 48, 36
+    scene = _scene(tmp_path, PLANE_SCENE, w=w, h=h, spp=1, depth=1, albedo=0.0)
+    ds = render(scene, progress=False)
+    y = ds["XYZ"].sel(channel="Y").values
+    src = scene.sources[0]
+    assert np.isclose(np.max(y), src.radiance, rtol=1e-9)
+    assert np.sum(np.isclose(y, src.radiance, rtol=1e-9)) >= 4
+
+
+def test_reproducible_and_thread_independent(tmp_path):
+    import numba
+
+    scene = _scene(tmp_path, PLANE_SCENE, w=24, h=16, spp=200, depth=3, albedo=0.7)
+    a = render(scene, progress=False)["radiance"].values
+    b = render(scene, progress=False)["radiance"].values
+    np.testing.assert_array_equal(a, b)
+    n = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        c = render(scene, progress=False)["radiance"].values
+    finally:
+        numba.set_num_threads(n)
+    np.testing.assert_array_equal(a, c)
+    d = render(scene, seed=99, progress=False)["radiance"].values
+    assert not np.array_equal(a, d)
+
+
+def test_time_limit_stops(tmp_path):
+    scene = _scene(tmp_path, PLANE_SCENE, w=24, h=16, spp=1, depth=2, albedo=0.5)
+    ds = render(scene, time_s=0.5, progress=False)
+    assert ds.attrs["light_paths"] >= 4 * 16384
+    assert ds.attrs["trace_time_s"] < 10.0
+
+
+@pytest.mark.parametrize("albedo", [0.3, 0.8])
+def test_interreflection_energy_in_a_closed_sphere(tmp_path, albedo):
+    """Integrating sphere: a source of flux Phi at the centre of a closed diffuse shell of
+    radius Rs and albedo a gives the wall radiance a Phi / (pi 4 pi Rs^2 (1 - a)) everywhere
+    (direct plus all interreflections)."""
+    from scatterkit.render.engine import prepare
+    from scatterkit.render.integrator import camera_pass, trace_light  # noqa: F401
+
+    text = f"""
+    [render]
+    width = 16
+    height = 12
+    spp = 2000
+    camera_spp = 1
+    max_depth = 64
+    wavelengths = "400nm:700nm:4"
+    seed = 5
+    [camera]
+    position = [0.0, 0.0, 0.3]
+    look_at = [0.2, 0.0, 0.3]
+    fov_deg = 60
+    [[source]]
+    position = [0.0, 0.0, 0.0]
+    radius = "2 cm"
+    spectrum = "D65"
+    radiance = 1.0
+    [material.wall]
+    type = "diffuse"
+    albedo = {albedo}
+    [[object]]
+    shape = "sphere"
+    center = [0.0, 0.0, 0.0]
+    radius = 0.5
+    material = "wall"
+    """
+    path = tmp_path / "furnace.toml"
+    path.write_text(textwrap.dedent(text))
+    from scatterkit.render.scene import SceneError
+
+    # the camera sits inside the shell: that is refused for a scene file ...
+    with pytest.raises(SceneError):
+        load_scene(path)
+    # ... so build the scene without that check (the physics is what is tested here)
+    from scatterkit.render import scene as scene_mod
+
+    scene = scene_mod.load_scene(path, check=False)
+    prepare(scene)
+    ds = render(scene, progress=False)
+    y = ds["XYZ"].sel(channel="Y").values
+    # the source seen directly covers the centre; the wall fills the rest
+    src_r, rs = 0.02, 0.5
+    flux_y = 4 * math.pi**2 * src_r**2 * 1.0
+    expected = albedo * flux_y / (math.pi * 4 * math.pi * rs**2 * (1 - albedo))
+    wall = y < 0.5
+    se = ds["Y_stderr"].values[wall]
+    mean = float(np.mean(y[wall]))
+    tol = 4 * float(np.sqrt(np.sum(se**2))) / wall.sum()
+    assert abs(mean - expected) < tol + 2e-3 * expected

@@ -1,0 +1,622 @@
+"""Tests of the diffractive materials of the path tracer (scatterkit.render.diffractive).
+
+Small tables are made on the fly (resolution 32, 4 incidences, 3 source ratios, 4 wavelengths,
+64 x 64 synthetic maps) once per module. The checks are physical: the hemispherical integral
+of f cos plus the delta reflectance equals the table's albedo (both sides of the delta-split
+criterion), the sampler is unbiased and draws from the pdf it reports, the azimuth symmetries
+agree where they must, and the geometric (slope-distribution) mode gives Fresnel for small
+slopes and the same anisotropy as the wave table for a brushed map.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from numba import njit
+
+from scatterkit import synth, tables
+from scatterkit.errors import SamplingWarning, ScatterkitValueError
+from scatterkit.materials import Material
+from scatterkit.polarization import fresnel_reflectance
+from scatterkit.render import diffractive as dv
+from scatterkit.spectra import SpectralSampling
+
+THETAS_DEG = [0.0, 20.0, 40.0, 60.0]
+RATIOS = [0.08, 0.15, 0.3]
+WL = "450nm:650nm:4"
+RES = 32
+H = 2.0 / RES
+
+
+def _make_table(hm, path, thetas_deg, ratios):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SamplingWarning)
+        tables.brdf_table(hm, path, theta_i_rad=np.radians(thetas_deg), source_ratio=ratios,
+                          wavelengths=WL, resolution=RES, workers=0)
+    return path
+
+
+def _load(path):
+    import xarray as xr
+
+    return xr.load_dataset(path, engine="h5netcdf")
+
+
+def _spec(tables_, symmetry="isotropic", mode="wave", **kw):
+    return SimpleNamespace(tables=tuple(tables_), symmetry=symmetry, mode=mode,
+                           surface=kw.pop("surface", None), conductor=kw.pop("conductor", None),
+                           **kw)
+
+
+@pytest.fixture(scope="module")
+def gauss_map():
+    # 12.8 um patch, pitch 0.2 um (the whole hemisphere from 400 nm), rms 30 nm, l = 0.5 um:
+    # about half the light in the coherent peak, a diffuse lobe of width ~0.3 in u, v
+    return synth.gaussian_random_surface(64, 0.2e-6, 30e-9, 0.5e-6, seed=3)
+
+
+@pytest.fixture(scope="module")
+def wave_table(gauss_map, tmp_path_factory):
+    return _make_table(gauss_map, tmp_path_factory.mktemp("dif") / "gauss.nc", THETAS_DEG,
+                       RATIOS)
+
+
+@pytest.fixture(scope="module")
+def table_ds(wave_table):
+    return _load(wave_table)
+
+
+@pytest.fixture(scope="module")
+def sampling(wave_table):
+    info = dv.load_table_info(wave_table)
+    return SpectralSampling(info.wavelength_edges_m, info.wavelengths_m)
+
+
+@pytest.fixture(scope="module")
+def stack(wave_table, sampling):
+    return dv.build_stack([_spec([wave_table])], sampling)
+
+
+# -- numba helpers ------------------------------------------------------------------------------
+@njit
+def _hemi(st, d, wix, wiy, wiz, ratio, n, acc):
+    """acc = integral of f cos over the hemisphere (n x n midpoint rule on the (u, v) disk)."""
+    nl = acc.shape[0]
+    out = np.zeros(nl)
+    acc[:] = 0.0
+    h = 2.0 / n
+    for iy in range(n):
+        for ix in range(n):
+            ex = -1.0 + (ix + 0.5) * h
+            ey = -1.0 + (iy + 0.5) * h
+            r2 = ex * ex + ey * ey
+            if r2 >= 1.0:
+                continue
+            dv.dif_eval(st, d, wix, wiy, wiz, ex, ey, math.sqrt(1.0 - r2), ratio, out)
+            for k in range(nl):
+                acc[k] += out[k] * h * h
+
+
+@njit
+def _moments(st, d, wix, wiy, wiz, ratio, n):
+    """Energy, centroid and covariance (in u, v) of the mean-over-bins f cos."""
+    out = np.zeros(st.wavelengths_m.shape[0])
+    m = np.zeros(6)
+    h = 2.0 / n
+    for iy in range(n):
+        for ix in range(n):
+            ex = -1.0 + (ix + 0.5) * h
+            ey = -1.0 + (iy + 0.5) * h
+            r2 = ex * ex + ey * ey
+            if r2 >= 1.0:
+                continue
+            dv.dif_eval(st, d, wix, wiy, wiz, ex, ey, math.sqrt(1.0 - r2), ratio, out)
+            w = out.mean() * h * h
+            m[0] += w
+            m[1] += w * ex
+            m[2] += w * ey
+            m[3] += w * ex * ex
+            m[4] += w * ey * ey
+            m[5] += w * ex * ey
+    e = m[0]
+    cu, cv = m[1] / e, m[2] / e
+    return e, cu, cv, m[3] / e - cu * cu, m[4] / e - cv * cv, m[5] / e - cu * cv
+
+
+@njit
+def _argmax(st, d, wix, wiy, wiz, ratio, n):
+    out = np.zeros(st.wavelengths_m.shape[0])
+    best, bu, bv = -1.0, 0.0, 0.0
+    h = 2.0 / n
+    for iy in range(n):
+        for ix in range(n):
+            ex = -1.0 + (ix + 0.5) * h
+            ey = -1.0 + (iy + 0.5) * h
+            r2 = ex * ex + ey * ey
+            if r2 >= 1.0:
+                continue
+            dv.dif_eval(st, d, wix, wiy, wiz, ex, ey, math.sqrt(1.0 - r2), ratio, out)
+            if out.mean() > best:
+                best, bu, bv = out.mean(), ex, ey
+    return bu, bv
+
+
+@njit
+def _draw(st, d, wix, wiy, wiz, ratio, n, seed, weights, dirs, kind):
+    """n calls of dif_sample; kind 1 = delta, 0 = lobe, -1 = nothing sampled."""
+    np.random.seed(seed)  # noqa: NPY002 - numba's generator
+    w = np.zeros(st.wavelengths_m.shape[0])
+    for i in range(n):
+        r1, r2, r3 = np.random.random(), np.random.random(), np.random.random()  # noqa: NPY002
+        x, y, z, delta = dv.dif_sample(st, d, wix, wiy, wiz, ratio, r1, r2, r3, w)
+        weights[i, :] = w
+        dirs[i, 0] = x
+        dirs[i, 1] = y
+        dirs[i, 2] = z
+        kind[i] = 1 if delta else (0 if z > 0.0 else -1)
+
+
+@njit
+def _binned(st, d, wix, wiy, wiz, ratio, nb, sub, prob, energy):
+    """Per (u, v) bin of an nb x nb grid: the sampling probability (from dif_pdf) and the
+    integral of the mean-over-bins f cos (sub x sub midpoint points per bin)."""
+    out = np.zeros(st.wavelengths_m.shape[0])
+    n = nb * sub
+    h = 2.0 / n
+    prob[:, :] = 0.0
+    energy[:, :] = 0.0
+    for iy in range(n):
+        for ix in range(n):
+            ex = -1.0 + (ix + 0.5) * h
+            ey = -1.0 + (iy + 0.5) * h
+            r2 = ex * ex + ey * ey
+            if r2 >= 1.0:
+                continue
+            ez = math.sqrt(1.0 - r2)
+            p = dv.dif_pdf(st, d, wix, wiy, wiz, ex, ey, ez, ratio)
+            dv.dif_eval(st, d, wix, wiy, wiz, ex, ey, ez, ratio, out)
+            prob[iy // sub, ix // sub] += p / ez * h * h
+            energy[iy // sub, ix // sub] += out.mean() * h * h
+
+
+def _wi(theta_deg, phi=0.0):
+    t = math.radians(theta_deg)
+    return math.sin(t) * math.cos(phi), math.sin(t) * math.sin(phi), math.cos(t)
+
+
+def _total(st, d, wi, ratio, n=512):
+    acc = np.zeros(st.wavelengths_m.size)
+    _hemi(st, d, *wi, ratio, n, acc)
+    spec = np.zeros(st.wavelengths_m.size)
+    split = dv.dif_specular(st, d, wi[2], ratio, spec)
+    return acc, spec, split
+
+
+def _node_grid(st, d, i, j, t=None):
+    """The stored (res, res, nl) grid of node (theta i, ratio j) of table t of material d."""
+    t = int(st.mat_tab0[d]) if t is None else t
+    res = int(st.mat_res[d])
+    node = int(st.tab_node0[t]) + i * int(st.mat_nr[d]) + j
+    c0 = int(st.node_cell0[node])
+    return st.brdf[c0:c0 + res * res].reshape(res, res, -1).astype(float)
+
+
+def _outside_fractions(res, sub=32):
+    """Per cell: the fraction of its bilinear hat function (tent of half-width h around the
+    centre, unit integral h^2) and of its own area that lie outside the unit disk."""
+    h = 2.0 / res
+    c = -1.0 + (np.arange(res) + 0.5) * h
+    t = (np.arange(2 * sub) + 0.5) / sub - 1.0          # tent abscissae in units of h
+    tent = (1.0 - np.abs(t)) / sub                        # weights, sum 1 per axis
+    a = (np.arange(sub) + 0.5) / sub - 0.5                # cell abscissae in units of h
+    hat = np.zeros((res, res))
+    area = np.zeros((res, res))
+    for iv in range(res):
+        for iu in range(res):
+            if math.hypot(abs(c[iu]) - h, abs(c[iv]) - h) > 1.0 and \
+                    math.hypot(c[iu], c[iv]) > 1.0 + 2 * h:
+                hat[iv, iu] = area[iv, iu] = 1.0
+                continue
+            if math.hypot(abs(c[iu]) + h, abs(c[iv]) + h) < 1.0:
+                continue
+            x, y = c[iu] + t * h, c[iv] + t * h
+            out = (x[None, :] ** 2 + y[:, None] ** 2) >= 1.0
+            hat[iv, iu] = float(tent @ out @ tent)
+            x, y = c[iu] + a * h, c[iv] + a * h
+            area[iv, iu] = float(np.mean((x[None, :] ** 2 + y[:, None] ** 2) >= 1.0))
+    return hat, area
+
+
+def _rim_terms(grid):
+    """(lost, riemann): the mass of the interpolant beyond the unit circle (exact for the
+    bilinear interpolant, which the hemisphere integral drops), and a bound on the error of
+    the grid sum as an integral over the disk (the cells' area beyond the circle)."""
+    hat, area = _outside_fractions(grid.shape[0])
+    cell = (2.0 / grid.shape[0]) ** 2
+    return (np.tensordot(hat, grid, axes=([0, 1], [0, 1])) * cell,
+            np.tensordot(area, grid, axes=([0, 1], [0, 1])) * cell)
+
+
+def _kernel_grid_error(ratio, theta, res):
+    """|grid sum - 1| of the unit-integral ball kernel (projected ball, semi-axes
+    ratio cos(theta) along u and ratio along v) centred on the mirror direction of theta."""
+    c = -1.0 + (np.arange(res) + 0.5) * 2.0 / res
+    uu, vv = np.meshgrid(c, c)
+    a, b = ratio * math.cos(theta), ratio
+    q = ((uu + math.sin(theta)) / a) ** 2 + (vv / b) ** 2
+    w = 3.0 / (2 * math.pi * a * b) * np.sqrt(np.clip(1.0 - q, 0.0, None))
+    return abs(float(w.sum()) * (2.0 / res) ** 2 - 1.0)
+
+
+# -- table files --------------------------------------------------------------------------------
+def test_load_table_info_reads_the_grids(wave_table, table_ds):
+    info = dv.load_table_info(wave_table)
+    np.testing.assert_allclose(info.theta_i_rad, np.radians(THETAS_DEG))
+    np.testing.assert_allclose(info.source_ratio, RATIOS)
+    np.testing.assert_allclose(info.wavelengths_m, table_ds.wavelength.values)
+    np.testing.assert_allclose(info.wavelength_edges_m, table_ds.wavelength_edges.values)
+    assert info.resolution == RES and info.phi_i_rad == 0.0 and info.material == "aluminium"
+    assert info.patch_size_m == pytest.approx((12.8e-6, 12.8e-6))
+    assert info.covers_wavelengths([500e-9, 600e-9]) and not info.covers_wavelengths([700e-9])
+    with pytest.raises(ValueError):  # read-only grids
+        info.theta_i_rad[0] = 1.0
+
+
+def test_bad_table_files_raise_one_line_table_errors(wave_table, table_ds, tmp_path):
+    import xarray as xr
+
+    text = tmp_path / "notes.nc"
+    text.write_text("not a table\n")
+    foreign = tmp_path / "foreign.nc"
+    xr.Dataset({"x": ("n", np.arange(3.0))}).to_netcdf(foreign, engine="h5netcdf")
+    nan_only = tmp_path / "nan.nc"
+    ds = table_ds.copy(deep=True)
+    ds["albedo"][:] = np.nan
+    ds.to_netcdf(nan_only, engine="h5netcdf")
+    for path, words in [(tmp_path / "missing.nc", "does not exist"),
+                        (text, "not a readable netCDF-4"),
+                        (foreign, "not a scatterkit BRDF table"),
+                        (nan_only, "NaN-only")]:
+        with pytest.raises(dv.TableError) as err:
+            dv.load_table_info(path)
+        msg = str(err.value)
+        assert words in msg and str(path) in msg and "\n" not in msg
+        assert isinstance(err.value, ScatterkitValueError)
+    with pytest.raises(dv.TableError, match="not a scatterkit"):
+        dv.build_stack([_spec([foreign])], SpectralSampling.from_string(WL))
+
+
+def test_build_stack_rejects_bad_specs(wave_table, sampling):
+    with pytest.raises(dv.TableError, match="not inside the table"):
+        dv.build_stack([_spec([wave_table])], SpectralSampling.from_string("400nm:700nm:3"))
+    with pytest.raises(ScatterkitValueError, match="isotropic' takes one table"):
+        dv.build_stack([_spec([wave_table, wave_table])], sampling)
+    with pytest.raises(ScatterkitValueError, match="symmetry"):
+        dv.build_stack([_spec([wave_table], symmetry="radial")], sampling)
+    with pytest.raises(ScatterkitValueError, match="at least one table"):
+        dv.build_stack([_spec([])], sampling)
+    with pytest.raises(ScatterkitValueError, match="needs a surface"):
+        dv.build_stack([_spec([], mode="geometric", conductor="aluminium")], sampling)
+    empty = dv.build_stack([], sampling)
+    assert empty.brdf.shape == (0, sampling.size) and empty.mat_mode.size == 0
+
+
+# -- the delta split -----------------------------------------------------------------------------
+def test_delta_split_follows_the_criterion_in_both_regimes(stack):
+    delta = stack.node_delta.reshape(len(THETAS_DEG), len(RATIOS)).astype(bool)
+    expect = np.array([[r * math.cos(math.radians(t)) < dv.RESOLVED_SEMI_AXIS_CELLS * H
+                        for r in RATIOS] for t in THETAS_DEG])
+    np.testing.assert_array_equal(delta, expect)
+    assert delta.any() and (~delta).any()           # the table exercises both regimes
+    assert delta[:, 0].all() and not delta[:, 2].any()
+    # the split part is the table's coherent reflectance, and nothing where resolved
+    out = np.zeros(stack.wavelengths_m.size)
+    assert dv.dif_specular(stack, 0, 1.0, 0.08, out)
+    assert not dv.dif_specular(stack, 0, 1.0, 0.3, out) and not out.any()
+
+
+def test_split_nodes_are_filled_smoothly_under_the_peak(stack, table_ds):
+    raw = np.nan_to_num(table_ds.brdf.values[0, 0]).transpose(1, 2, 0)   # theta 0, ratio 0.08
+    grid = _node_grid(stack, 0, 0, 0)
+    c = -1.0 + (np.arange(RES) + 0.5) * H
+    uu, vv = np.meshgrid(c, c)
+    r = np.hypot(uu, vv)
+    rb = dv.blank_radius(0.08, RES, 2 * 625e-9 / 12.8e-6)
+    ring = (r >= rb) & (r < rb + 2 * H)
+    assert raw[r < H].max() > 10 * raw[ring].max()          # the raw peak
+    assert np.all(grid >= 0) and np.all(np.isfinite(grid))
+    assert grid[r < rb].max() < 2.5 * grid[ring].max()       # no peak left, no hole either
+    assert grid[r < rb].min() > 0.3 * grid[ring].mean()
+    np.testing.assert_array_equal(grid[r >= rb], raw[r >= rb].astype(np.float32))
+
+
+def test_energy_closes_on_the_table_albedo_in_both_regimes(stack, table_ds):
+    """int f cos dOmega + R_delta = albedo, node by node and bin by bin.
+
+    Error budget, per node and bin: (a) the rim -- the hemisphere integral drops the part of
+    the bilinear interpolant beyond the unit circle; that part, ``lost``, is computed exactly
+    from the stored grid (_rim_terms) and added back; (b) split nodes then close by
+    construction (the fill carries the table's diffuse energy, albedo - albedo_specular);
+    resolved nodes keep the table's values, whose grid sum differs from the table's albedo by
+    at most the delta reflectance times the grid-sum error of the unit ball kernel on the
+    node's mirror direction (_kernel_grid_error) plus the grid sum's own rim error (cell area
+    beyond the circle, ``riemann``); (c) 1e-3 of the albedo for float32 storage, the 512^2
+    quadrature of the interpolant and the table's own integration.
+    """
+    albedo = table_ds.albedo.values
+    aspec = table_ds.albedo_specular.values
+    worst = {True: 0.0, False: 0.0}
+    for i, t in enumerate(THETAS_DEG):
+        for j, r in enumerate(RATIOS):
+            lost, riemann = _rim_terms(_node_grid(stack, 0, i, j))
+            for phi in (0.0, 2.2):  # isotropic: any azimuth of wi gives the node
+                acc, spec, split = _total(stack, 0, _wi(t, phi), r, n=256)
+                assert split == bool(stack.node_delta[i * len(RATIOS) + j])
+                if split:
+                    np.testing.assert_allclose(spec, aspec[i], rtol=1e-12)
+                tol = 1e-3 * albedo[i, j]
+                if not split:
+                    tol = tol + riemann + aspec[i] * _kernel_grid_error(r, math.radians(t), RES)
+                err = acc + spec - albedo[i, j]
+                assert np.all(np.abs(err + lost) <= tol), (t, r, err, lost, tol)
+                worst[split] = max(worst[split], float(np.max(np.abs(err) / albedo[i, j])))
+    # what the renderer sees, rim included: split nodes within 0.5 %, resolved within 2 %
+    # (the 2 % at 60 deg, ratio 0.3, where the kernel reaches the horizon)
+    assert worst[True] < 0.005 and worst[False] < 0.025
+
+
+def test_interpolation_keeps_the_peak_at_the_mirror_and_the_energy(stack, table_ds):
+    # between incidence nodes the lookup is at a fixed surface frequency: one peak at the
+    # mirror direction, not two half peaks at the nodes' mirrors
+    u, v = _argmax(stack, 0, *_wi(30.0, 0.7), 0.3, 256)
+    assert math.hypot(u + 0.5 * math.cos(0.7), v + 0.5 * math.sin(0.7)) < H
+    # energy between nodes: within the nodes' totals (linear interpolation of each node's
+    # grid, minus what the shift moves past the horizon)
+    for t, (i0, i1), r, j in [(30.0, (1, 2), 0.3, 2), (10.0, (0, 1), 0.08, 0)]:
+        acc, spec, _ = _total(stack, 0, _wi(t), r)
+        lo = np.minimum(table_ds.albedo.values[i0, j], table_ds.albedo.values[i1, j])
+        hi = np.maximum(table_ds.albedo.values[i0, j], table_ds.albedo.values[i1, j])
+        assert np.all(acc + spec >= lo - 0.01) and np.all(acc + spec <= hi + 0.002)
+    # between a split and a resolved ratio the delta carries the split node's weight
+    out = np.zeros(stack.wavelengths_m.size)
+    x = (math.log(0.11) - math.log(0.08)) / (math.log(0.15) - math.log(0.08))
+    assert dv.dif_specular(stack, 0, 1.0, 0.11, out)
+    np.testing.assert_allclose(out, (1 - x) * table_ds.albedo_specular.values[0], rtol=1e-9)
+    # clamped outside the ratio range
+    a, b = np.zeros(4), np.zeros(4)
+    dv.dif_eval(stack, 0, *_wi(20.0), 0.3, 0.1, 0.95, 0.9, a)
+    dv.dif_eval(stack, 0, *_wi(20.0), 0.3, 0.1, 0.95, 0.3, b)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_wavelengths_are_resampled_linearly(wave_table, table_ds, stack):
+    wl = table_ds.wavelength.values
+    edges = np.array([wl[0], 0.5 * (wl[1] + wl[2]), wl[3]])
+    target = SpectralSampling(edges, np.array([wl[0] + 0.25 * (wl[1] - wl[0]), wl[3]]))
+    other = dv.build_stack([_spec([wave_table])], target)
+    # a resolved node away from the peak: the stored values are the table's, interpolated
+    i, j, iv, iu = 2, 2, 16, 6
+    raw = table_ds.brdf.values[i, j, :, iv, iu].astype(float)
+    want = np.array([0.75 * raw[0] + 0.25 * raw[1], raw[3]])
+    np.testing.assert_allclose(_node_grid(other, 0, i, j)[iv, iu], want, rtol=1e-6)
+    np.testing.assert_allclose(_node_grid(stack, 0, i, j)[iv, iu], raw, rtol=1e-6)
+
+
+def test_below_the_horizon_nothing_is_reflected(stack):
+    out = np.ones(4)
+    dv.dif_eval(stack, 0, 0.3, 0.0, -0.95, 0.1, 0.0, 0.99, 0.1, out)
+    assert not out.any()
+    dv.dif_eval(stack, 0, 0.3, 0.0, 0.95, 0.1, 0.0, -0.99, 0.1, out)
+    assert not out.any()
+    assert dv.dif_sample(stack, 0, 0.3, 0.0, -0.95, 0.1, 0.5, 0.5, 0.5, out)[2] <= 0.0
+    assert not out.any()
+    assert dv.dif_pdf(stack, 0, 0.3, 0.0, 0.95, 0.1, 0.0, -0.99, 0.1) == 0.0
+
+
+# -- sampling ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("theta, phi, ratio", [(20.0, 0.0, 0.08), (0.0, 1.0, 0.3),
+                                               (30.0, 2.5, 0.11)])
+def test_sample_mean_equals_the_hemispherical_integral(stack, theta, phi, ratio):
+    """E[weight] = int f cos + R_delta; tolerance 4 standard errors of the sample mean plus
+    the 512^2 quadrature error of the reference (< 1e-4)."""
+    n = 200_000
+    wi = _wi(theta, phi)
+    weights = np.zeros((n, 4))
+    dirs = np.zeros((n, 3))
+    kind = np.zeros(n, np.int64)
+    _draw(stack, 0, *wi, ratio, n, 12345, weights, dirs, kind)
+    acc, spec, split = _total(stack, 0, wi, ratio)
+    mean = weights.mean(axis=0)
+    sem = weights.std(axis=0) / math.sqrt(n)
+    assert np.all(np.abs(mean - (acc + spec)) < 4 * sem + 1e-4), (mean, acc + spec, sem)
+    assert (kind == 1).any() == split
+    # the delta goes to the mirror direction
+    if split:
+        np.testing.assert_allclose(dirs[kind == 1][0], [-wi[0], -wi[1], wi[2]], atol=1e-12)
+    # importance sampling follows f cos: the lobe weights vary little
+    lobe = weights[kind == 0].mean(axis=1)
+    assert lobe.std() < 0.6 * lobe.mean()
+
+
+@pytest.mark.parametrize("theta, ratio", [(20.0, 0.08), (40.0, 0.3)])
+def test_sampled_directions_follow_the_pdf_and_f_cos(stack, theta, ratio):
+    """Counts in 16 x 16 (u, v) bins (+ 'delta' and 'nothing' classes) against the pdf that
+    dif_pdf reports (multinomial chi-square), and the weighted histogram against the
+    integral of f cos per bin (z-scores from the per-bin sample variance)."""
+    from scipy import stats
+
+    n, nb = 200_000, 16
+    wi = _wi(theta)
+    weights = np.zeros((n, 4))
+    dirs = np.zeros((n, 3))
+    kind = np.zeros(n, np.int64)
+    _draw(stack, 0, *wi, ratio, n, 777, weights, dirs, kind)
+    prob = np.zeros((nb, nb))
+    energy = np.zeros((nb, nb))
+    _binned(stack, 0, *wi, ratio, nb, 8, prob, energy)     # bins hold whole grid cells
+    lobe = kind == 0
+    iu = np.clip(((dirs[lobe, 0] + 1) / (2 / nb)).astype(int), 0, nb - 1)
+    iv = np.clip(((dirs[lobe, 1] + 1) / (2 / nb)).astype(int), 0, nb - 1)
+    counts = np.zeros((nb, nb))
+    np.add.at(counts, (iv, iu), 1)
+    spec = np.zeros(4)
+    dv.dif_specular(stack, 0, wi[2], ratio, spec)
+    # at a node: P_delta = mean R_delta / (mean R_delta + the node's lobe integral)
+    node = THETAS_DEG.index(theta) * len(RATIOS) + RATIOS.index(ratio)
+    p_delta = spec.mean() / (spec.mean() + stack.node_diffuse[node]) if spec.any() else 0.0
+    expected = np.concatenate([prob.ravel(), [p_delta, 1 - p_delta - prob.sum()]]) * n
+    observed = np.concatenate([counts.ravel(), [(kind == 1).sum(), (kind == -1).sum()]])
+    keep = expected > 5
+    assert observed[~keep].sum() <= max(20.0, 3 * expected[~keep].sum())
+    chi2 = float(np.sum((observed[keep] - expected[keep]) ** 2 / expected[keep]))
+    assert stats.chi2.sf(chi2, keep.sum() - 1) > 1e-3, chi2
+    # weighted: sum of weights per bin / n estimates the bin's integral of f cos
+    wsum = np.zeros((nb, nb))
+    wsq = np.zeros((nb, nb))
+    wl = weights[lobe].mean(axis=1)
+    np.add.at(wsum, (iv, iu), wl)
+    np.add.at(wsq, (iv, iu), wl * wl)
+    est = wsum / n
+    var = np.maximum(wsq / n - est**2, 1e-30) / n
+    sel = energy > 1e-3 * energy.sum()
+    z2 = (est[sel] - energy[sel]) ** 2 / var[sel]
+    assert stats.chi2.sf(float(z2.sum()), int(sel.sum())) > 1e-3
+    assert abs(est.sum() - energy.sum()) < 0.01 * energy.sum()
+
+
+# -- azimuth symmetries --------------------------------------------------------------------------
+def _rotated_copy(ds, path, quarter_turns):
+    """The table of the surface turned by quarter_turns * 90 deg about z (phi_i moves along)."""
+    out = ds.copy(deep=True)
+    b = out.brdf.values
+    for _ in range(quarter_turns):  # new(u, v) = old(v, -u)
+        b = np.swapaxes(b[..., ::-1, :], -1, -2)
+    out["brdf"].values[:] = b
+    out.attrs["phi_i_rad"] = quarter_turns * math.pi / 2
+    out.to_netcdf(path, engine="h5netcdf")
+    return path
+
+
+def test_isotropic_mirror_and_none_agree_at_the_table_azimuths(table_ds, sampling, tmp_path):
+    sym = table_ds.copy(deep=True)    # make the table exactly symmetric about its plane
+    sym["brdf"].values[:] = 0.5 * (sym.brdf.values + sym.brdf.values[..., ::-1, :])
+    paths = [_rotated_copy(sym, tmp_path / f"r{k}.nc", k) for k in range(4)]
+    st = dv.build_stack([_spec(paths[:1]), _spec(paths[:2], "mirror"),
+                         _spec(paths, "none")], sampling)
+    rng = np.random.default_rng(4)
+    a, b, c = np.zeros(4), np.zeros(4), np.zeros(4)
+    for phi in (0.0, math.pi / 2, math.pi, 1.5 * math.pi):
+        wi = _wi(35.0, phi)
+        for _ in range(20):
+            z = rng.uniform(0.1, 1.0)
+            ang = rng.uniform(0, 2 * math.pi)
+            wo = (math.sqrt(1 - z * z) * math.cos(ang), math.sqrt(1 - z * z) * math.sin(ang), z)
+            dv.dif_eval(st, 0, *wi, *wo, 0.2, a)
+            dv.dif_eval(st, 1, *wi, *wo, 0.2, b)
+            dv.dif_eval(st, 2, *wi, *wo, 0.2, c)
+            np.testing.assert_allclose(b, a, rtol=1e-6, atol=1e-9)
+            np.testing.assert_allclose(c, a, rtol=1e-6, atol=1e-9)
+    # between the tables: the same energy (up to what the shift moves past the horizon) and
+    # the peak at the mirror
+    for phi in (0.4, 2.0, 4.0, 5.9):
+        wi = _wi(35.0, phi)
+        e0 = _moments(st, 0, *wi, 0.3, 256)[0]
+        for d in (1, 2):
+            e = _moments(st, d, *wi, 0.3, 256)[0]
+            assert abs(e - e0) < 0.01 * e0
+            u, v = _argmax(st, d, *wi, 0.3, 256)
+            assert math.hypot(u + wi[0], v + wi[1]) < H
+
+
+def test_mirror_symmetry_rejects_tables_outside_the_quadrant(table_ds, sampling, tmp_path):
+    path = _rotated_copy(table_ds, tmp_path / "r2.nc", 2)
+    with pytest.raises(dv.TableError, match=r"phi_i in \[0, 90\]"):
+        dv.build_stack([_spec([path], "mirror")], sampling)
+
+
+# -- geometric mode ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def brushed_map():
+    # brushed along x: l = 2 um along, 0.6 um across; slopes ~0.06 along x, ~0.16 across;
+    # rough enough (g ~ 3) that the wave lobe is the Kirchhoff one
+    return synth.brushed_surface(64, 0.2e-6, 80e-9, 2e-6, 0.6e-6, seed=6)
+
+
+@pytest.fixture(scope="module")
+def brushed_table(brushed_map, tmp_path_factory):
+    return _make_table(brushed_map, tmp_path_factory.mktemp("dif") / "brushed.nc",
+                       [0.0, 20.0], [0.3])
+
+
+def test_geometric_small_slopes_give_fresnel_with_the_peak_at_the_mirror(sampling):
+    """Albedo = <F(theta_d)(1 - s.wi_perp / cos_i)> = F + s2 (F''/2 - F' tan) + O(s^4) for
+    slopes of variance s2 in the plane of incidence; tolerance: that second-order term plus
+    1e-3 F (the slope histogram drops the 0.1 % of samples beyond its range). At 0-40 deg
+    the lobe (width ~2 x slope) stays clear of the horizon, so no rim term."""
+    hm = synth.gaussian_random_surface(64, 0.2e-6, 20e-9, 0.5e-6, seed=2)
+    st = dv.build_stack([_spec([], "isotropic", "geometric", surface=hm,
+                               conductor="aluminium", resolution=RES)], sampling)
+    h = hm.heights_m
+    s2 = float(np.var((h[1:-1, 2:] - h[1:-1, :-2]) / (2 * hm.pitch_x_m)))
+    assert 0.001 < s2 < 0.005
+    eps = Material.resolve("aluminium").index(sampling.wavelengths_m) ** 2
+    assert not dv.dif_specular(st, 0, 0.9, 0.01, np.zeros(4))
+    for t in (0.0, 20.0, 40.0):
+        th = math.radians(t)
+        dt = 1e-3
+        f0, fp, fm = (fresnel_reflectance(x, eps) for x in (th, th + dt, abs(th - dt)))
+        second = s2 * ((fp - 2 * f0 + fm) / (2 * dt * dt) - (fp - fm) / (2 * dt) * math.tan(th))
+        acc = np.zeros(4)
+        _hemi(st, 0, *_wi(t, 0.3), 0.01, 512, acc)
+        assert np.all(np.abs(acc - f0) <= np.abs(second) + 1e-3 * f0), (t, acc, f0, second)
+        u, v = _argmax(st, 0, *_wi(t, 0.3), 0.01, 256)
+        mu, mv = -math.sin(th) * math.cos(0.3), -math.sin(th) * math.sin(0.3)
+        assert math.hypot(u - mu, v - mv) < H
+        _, cu, cv, *_ = _moments(st, 0, *_wi(t, 0.3), 0.01, 256)
+        assert math.hypot(cu - mu, cv - mv) < 0.5 * H
+
+
+def test_geometric_brushed_lobe_is_elongated_across_like_the_wave_table(
+        brushed_map, brushed_table, sampling):
+    """Both lobes are elongated along v (across the brushing along x). Quantitatively, the
+    second moment of the Kirchhoff lobe is that of the phase gradient (Parseval): about
+    4 <s^2> per axis, as the geometric one; the wave lobe adds the source kernel's variance
+    (ratio cos(theta))^2 / 5 along u, ratio^2 / 5 along v (projected ball), and its coherent
+    fraction c sits at the mirror: (var_wave - kernel) / (1 - c) ~ var_geometric. Tolerance
+    30 %: the Hann window weights the middle of the patch (the windowed slope variance of this
+    map differs from the plain one by 8 %), obliquity and Fresnel vary across the lobe."""
+    ds = _load(brushed_table)
+    st = dv.build_stack([_spec([brushed_table], "mirror"),
+                         _spec([], "mirror", "geometric", surface=brushed_map,
+                               conductor="aluminium", resolution=RES)], sampling)
+    for i, t in enumerate((0.0, 20.0)):
+        th = math.radians(t)
+        wi = _wi(t)
+        _, _, _, wu, wv, wuv = _moments(st, 0, *wi, 0.3, 256)
+        _, cu, cv, gu, gv, guv = _moments(st, 1, *wi, 0.3, 256)
+        assert wv > 3 * wu and gv > 3 * gu
+        assert abs(wuv) < 0.1 * math.sqrt(wu * wv) and abs(guv) < 0.1 * math.sqrt(gu * gv)
+        assert math.hypot(cu + math.sin(th), cv) < 0.5 * H
+        c = float(np.mean(ds.albedo_specular.values[i] / ds.albedo.values[i, 0]))
+        ku, kv = (0.3 * math.cos(th)) ** 2 / 5, 0.3**2 / 5
+        assert (wu - ku) / (1 - c) == pytest.approx(gu, rel=0.3)
+        assert (wv - kv) / (1 - c) == pytest.approx(gv, rel=0.3)
+
+
+def test_geometric_mode_reads_the_surface_file_and_defaults_to_the_tables_material(
+        brushed_map, brushed_table, sampling, tmp_path):
+    from scatterkit.data_formats import write
+
+    path = tmp_path / "brushed.x3p"
+    write(brushed_map, path)
+    st_file = dv.build_stack([_spec([brushed_table], "mirror", "geometric", surface=path)],
+                             sampling)
+    st_map = dv.build_stack([_spec([], "mirror", "geometric", surface=brushed_map,
+                                   conductor="aluminium", resolution=RES)], sampling)
+    np.testing.assert_allclose(st_file.brdf, st_map.brdf, rtol=1e-5, atol=1e-6)
+    assert st_file.mat_mode[0] == 1 and not st_file.node_delta.any()
+    assert st_file.theta_rad.size == len(dv.GEOMETRIC_THETA_DEG)

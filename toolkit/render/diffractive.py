@@ -1,0 +1,1327 @@
+"""Diffractive surfaces for the path tracer: scatterkit BRDF tables as numba-ready arrays.
+
+A diffractive material is a measured height map whose coherence-dependent BRDF
+(Steinberg & Yan 2021, Eqs. 42-44; :mod:`scatterkit.lobe`) was tabulated by
+:func:`scatterkit.tables.brdf_table` over incidence angles :math:`\\theta_i` and source sizes
+:math:`\\rho/s` (``mode = "wave"``), or the geometric-optics (Kirchhoff stationary-phase)
+slope-distribution BRDF of the same height map (``mode = "geometric"``). :func:`build_stack`
+concatenates every material of a scene into one :class:`DiffractiveStack` of flat arrays and
+offsets; the kernels :func:`dif_eval`, :func:`dif_specular`, :func:`dif_sample` and
+:func:`dif_pdf` run inside the integrator once per path vertex and allocate nothing.
+
+Frames and directions
+---------------------
+At a hit the local frame is x = the map's x axis (the object's tangent projected), y = n x x,
+z = n. ``wi`` points from the surface toward the (virtual) source centre, ``wo`` toward the
+viewer, both unit vectors in that frame with z > 0 on the lit side. A table's incidence
+azimuth ``phi_i`` is measured toward the source from +x, so its mirror direction lies at
+direction cosines :math:`(u, v) = -\\sin\\theta_i(\\cos\\phi_i, \\sin\\phi_i)`
+(physics.md 1.3, 1.5). Every BRDF below is in 1/sr and :math:`\\cos\\theta_o\\,d\\Omega_o =
+du\\,dv` (physics.md 1.5), so a hemispherical integral of :math:`f\\cos\\theta_o` is the
+integral of :math:`f` over the unit disk of :math:`(u, v)`.
+
+Interpolation (:func:`dif_eval`)
+--------------------------------
+* Source size: linear in :math:`\\log(\\rho/s)`, clamped to the table's range (ratios above the
+  largest tabulated one: coherence is already lost; a tabulated ratio 0 counts as
+  :data:`RATIO_FLOOR`).
+* Incidence angle: linear in :math:`\\theta_i` (clamped), **at a fixed surface frequency**:
+  the node :math:`\\theta_k` is looked up at :math:`\\hat e_\\perp + \\Omega'_\\perp -
+  \\Omega'_{k\\perp}`, i.e. at the same :math:`\\mathbf G_0 = k(\\hat e_\\perp+\\Omega'_\\perp)`
+  (physics.md 1.5, Eq. 43/44 depend on the incidence mainly through :math:`\\mathbf G_0`). The
+  specular peak and the grating orders then stay where the grating equation puts them between
+  nodes instead of splitting into two half-height copies.
+* Direction: bilinear in (u, v) between the pixel centres of
+  :func:`scatterkit.lobe.direction_grid` (NaN cells count as 0; outside the grid 0).
+* Azimuth, by ``symmetry``: ``"isotropic"`` -- one table; ``wi`` and ``wo`` are rotated together
+  about z by :math:`\\phi_i - \\phi_{wi}` (exact for a statistically isotropic surface).
+  ``"mirror"`` -- tables with :math:`\\phi_i \\in [0, \\pi/2]`; ``wi`` is folded into that
+  quadrant (u -> -u if its u < 0, v -> -v if its v < 0, the same reflection applied to ``wo``)
+  and the two tables bracketing its azimuth are blended linearly in :math:`\\phi` (clamped at
+  the ends), each looked up at the fixed surface frequency as for :math:`\\theta_i`.
+  ``"none"`` -- tables over :math:`[0, 2\\pi)`, blended the same way with periodic wrap.
+* Wavelength: the table's bins are resampled onto the scene's bin wavelengths at build time,
+  linearly; a scene wavelength outside the table's range raises :class:`TableError`.
+
+The delta split
+---------------
+A small source (angular radius ~1e-3 rad) gives a coherent specular peak far narrower than a
+table cell :math:`h = 2/\\text{resolution}`; point samples of such a peak, interpolated
+bilinearly, carry an arbitrary fraction of its energy (zero at normal incidence with an even
+resolution, where the mirror direction falls between pixel centres). The source kernel is an
+ellipse in direction cosines with semi-axes :math:`(\\rho/s)\\cos\\theta_k` (in the plane of
+incidence) and :math:`\\rho/s` (physics.md 5.1). **Criterion**, per (theta, ratio) node: the
+peak is *resolved* when the shorter semi-axis spans at least :data:`RESOLVED_SEMI_AXIS_CELLS`
+= 2 cells, :math:`(\\rho/s)\\cos\\theta_k \\ge 2h`; the grid sum of the unit-integral ball kernel
+is then within 10 % of 1 for the worst placement of the peak on the grid (3 % rms over
+placements; 34 % worst at one cell), and the table is kept as it is. Otherwise the node is
+*split*: the cells whose centres lie within :math:`r_b = \\rho/s + \\max(2h,
+2\\lambda_{max}/L)` of the node's mirror direction (kernel radius plus two cells, or plus the
+main-lobe half-width of the Hann-windowed patch of side :math:`L` where that is wider;
+:func:`blank_radius`) are blanked and refilled from the ring
+:math:`r_b \\le r < r_b + 2h` around them by a least-squares quadratic in (u, v) per
+wavelength (clamped at 0; a constant when the ring has fewer than 12 valid cells): the diffuse
+and diffracted light continues smoothly under the peak. A quadratic cannot follow a diffuse
+lobe that peaks at the mirror direction (it undershot the table's energy by up to 6 % of the
+albedo on the test tables), so the level of the fill is then set by energy: the smooth bump
+:math:`c(1 - r^2/r_b^2)^2`, zero on the blank's edge, is added with :math:`c` such that the
+node's grid sum :math:`\\sum f h^2` equals ``albedo - albedo_specular`` of the table (bounded to
+keep the fill within [0, 2 max(ring)]). The coherent part is then carried as a mirror delta of
+reflectance ``albedo_specular`` (the table's :math:`\\bar Q_{spec}|\\langle e^{-i\\gamma h}
+\\rangle|^2`), returned by :func:`dif_specular` and sampled by :func:`dif_sample`. Between a
+split and a resolved node the delta is weighted by the split nodes' interpolation weights, so
+:math:`\\int f\\cos + R_\\delta` interpolates the nodes' totals.
+
+Accuracy (the test tables, resolution 32): at the nodes :math:`\\int f\\cos\\,d\\Omega +
+R_\\delta` equals the table's albedo within 0.5 % for split nodes up to 60 deg and 0.15 % for
+resolved ones, except where a resolved peak reaches the horizon (60 deg, rho/s = 0.3: 1-2 %
+low); what is missing is the part of the bilinear interpolant beyond the horizon.
+
+Sampling (:func:`dif_sample`)
+-----------------------------
+First the delta, with probability :math:`P_\\delta = \\bar R_\\delta / (\\bar R_\\delta +
+\\bar A_d)` (bars: means over the scene bins; :math:`A_d` the interpolated hemispherical
+integral of the stored grids), weight :math:`R_\\delta / P_\\delta`. Otherwise a mixture of a
+piecewise-constant 2D distribution over the (u, v) cells of the nearest node (cells weighted
+by the mean over wavelength of :math:`\\tfrac12(f + \\text{box}_{3\\times3} f)`, so that the
+bilinear spill of each cell into its neighbours is covered; marginal in v, conditional in u)
+with probability :math:`1 - \\epsilon` and the cosine-weighted hemisphere with probability
+:math:`\\epsilon` = :data:`DEFENSIVE_FRACTION` (defensive sampling: every direction where
+:math:`f > 0` has a positive pdf). The pdf in solid angle is :math:`p(u, v)\\cos\\theta_o`, so
+the weight is :math:`f\\cos\\theta_o/\\text{pdf} = f / p(u, v)` with the interpolated
+:math:`f` of :func:`dif_eval`; :func:`dif_pdf` returns the same pdf (for MIS).
+
+Geometric mode
+--------------
+Kirchhoff's stationary-phase limit: each facet of slope :math:`\\mathbf s = \\nabla h` mirrors
+the light. From the central-difference slopes of the map (map frame) a histogram
+:math:`P(s_x, s_y)` (unit integral) is built, symmetrised as ``symmetry`` declares (16
+rotations for ``"isotropic"``, the four reflections for ``"mirror"``) and smoothed by one bin;
+with the half vector :math:`\\mathbf h = (\\omega_i + \\omega_o)/|\\omega_i + \\omega_o|`,
+
+.. math::
+
+    f(\\omega_i, \\omega_o) = \\frac{F(\\omega_i\\cdot\\mathbf h)\\,
+    P(-h_x/h_z, -h_y/h_z)}{4\\cos\\theta_i\\cos\\theta_o\\,h_z^4}
+
+(no shadowing), with the conductor's Fresnel reflectance per scene bin
+(:func:`scatterkit.polarization.fresnel_reflectance`, :math:`\\epsilon = (n + i\\kappa)^2`).
+It is laid into the same stack layout -- one ratio node, :data:`GEOMETRIC_THETA_DEG`
+incidence nodes, azimuth tables at 0 (isotropic), 0 and pi/2 (mirror) or every pi/2 (none) --
+each cell holding the average of :math:`f` over 4 x 4 sub-samples of the cell (so the grid
+sum is the hemispherical integral), and no delta part. For zero-mean slopes
+:math:`\\int f\\cos\\theta_o d\\Omega_o = \\langle F(\\theta_d)(1 - \\mathbf s\\cdot\\Omega'_\\perp
+/ \\cos\\theta_i)\\rangle` (facets whose mirror direction lies above the horizon), which is
+:math:`F(\\theta_i) + \\sigma_\\parallel^2 (F''/2 - F'\\tan\\theta_i) + O(\\sigma^4)` for small
+slopes of variance :math:`\\sigma_\\parallel^2` in the plane of incidence.
+
+Memory
+------
+See :class:`DiffractiveStack`: the BRDF grids dominate, ``4 n_lambda resolution^2`` bytes per
+(table, theta, ratio) node (float32), plus 16 bytes per cell for the sampling tables.
+
+References
+----------
+Steinberg, S. and Yan, L.-Q. (2021). A Generic Framework for Physical Light Transport.
+ACM Trans. Graph. 40(4), Sec. 8.1, Eqs. 42-44. Walter, B. et al. (2007), Microfacet models for
+refraction through rough surfaces (the slope-distribution form of the geometric BRDF).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..errors import ScatterkitValueError
+
+__all__ = [
+    "DEFENSIVE_FRACTION",
+    "GEOMETRIC_THETA_DEG",
+    "RATIO_FLOOR",
+    "RESOLVED_SEMI_AXIS_CELLS",
+    "DiffractiveStack",
+    "TableError",
+    "TableInfo",
+    "blank_radius",
+    "build_stack",
+    "dif_eval",
+    "dif_pdf",
+    "dif_sample",
+    "dif_specular",
+    "load_table_info",
+    "stack_nbytes",
+]
+
+#: A (theta, ratio) node keeps its specular peak in the grid when the shorter semi-axis of the
+#: source kernel, ``ratio * cos(theta)``, spans at least this many cells (module docstring).
+RESOLVED_SEMI_AXIS_CELLS = 2.0
+#: Probability of the cosine-weighted branch of :func:`dif_sample` (defensive mixture).
+DEFENSIVE_FRACTION = 0.1
+#: A tabulated source ratio of 0 (a point source) sits at this ratio on the log axis.
+RATIO_FLOOR = 1e-6
+#: Incidence nodes of the geometric mode, degrees.
+GEOMETRIC_THETA_DEG = tuple(float(x) for x in np.arange(0.0, 88.1, 2.0))
+#: Direction-grid resolution of the geometric mode when no table gives one.
+GEOMETRIC_RESOLUTION = 64
+
+_SYMMETRIES = {"isotropic": 0, "mirror": 1, "none": 2}
+_MODES = {"wave": 0, "geometric": 1}
+_REQUIRED = ("brdf", "albedo", "albedo_specular")
+_MIN_RING = 12
+
+
+class TableError(ScatterkitValueError):
+    """A BRDF table file is missing, unreadable, not a scatterkit table or unusable."""
+
+
+# -- table files ------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class TableInfo:
+    """What a scatterkit BRDF table covers (read without loading the BRDF itself).
+
+    Attributes
+    ----------
+    path : Path
+        The file.
+    theta_i_rad : (n_theta,) ndarray
+        Incidence polar angles, rad, ascending.
+    source_ratio : (n_source,) ndarray
+        :math:`\\rho/s` of the tabulated sources, ascending.
+    wavelengths_m : (n_wavelength,) ndarray
+        Vacuum wavelengths of the table's bins, metres, ascending.
+    wavelength_edges_m : (n_wavelength + 1,) ndarray or None
+        Their bin edges, metres (None if the file has none).
+    phi_i_rad : float
+        Incidence azimuth from the map's +x axis toward the source, rad.
+    resolution : int
+        Direction-cosine samples per axis (cell :math:`2/\\text{resolution}`).
+    material : str
+        Name of the material the table was computed for.
+    patch_size_m : (float, float)
+        Size of the height-map patch, metres (NaN if not recorded).
+    surface_file : str
+        The height-map file the table was computed from ("" if none).
+    """
+
+    path: Path
+    theta_i_rad: np.ndarray
+    source_ratio: np.ndarray
+    wavelengths_m: np.ndarray
+    wavelength_edges_m: np.ndarray | None
+    phi_i_rad: float
+    resolution: int
+    material: str
+    patch_size_m: tuple[float, float]
+    surface_file: str
+
+    def covers_wavelengths(self, wavelengths_m: Any) -> bool:
+        """Whether every given wavelength (m) lies inside the table's range (rel. 1e-9)."""
+        wl = np.asarray(wavelengths_m, dtype=float)
+        lo, hi = float(self.wavelengths_m[0]), float(self.wavelengths_m[-1])
+        return bool(np.all((wl >= lo * (1 - 1e-9)) & (wl <= hi * (1 + 1e-9))))
+
+
+def _readonly(a: Any) -> np.ndarray:
+    out = np.array(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+def _open(path: Path) -> Any:
+    """Open a table lazily with xarray/h5netcdf, or raise TableError in one line."""
+    import xarray as xr
+
+    path = Path(path)
+    if not path.is_file():
+        raise TableError(f"table file {path} does not exist")
+    try:
+        ds = xr.open_dataset(path, engine="h5netcdf")
+    except Exception as exc:  # h5py/h5netcdf raise many kinds
+        raise TableError(
+            f"{path} is not a readable netCDF-4 table ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})") from None
+    missing = [v for v in _REQUIRED if v not in ds.variables]
+    dims = ("theta_i", "source_ratio", "wavelength", "v", "u")
+    if missing or set(ds["brdf"].dims) != set(dims):
+        ds.close()
+        what = f"no variable {missing[0]!r}" if missing else "brdf has the wrong dimensions"
+        raise TableError(f"{path} is not a scatterkit BRDF table ({what}; make one with "
+                         "`scatterkit table` / scatterkit.tables.brdf_table)")
+    return ds
+
+
+def load_table_info(path: str | Path) -> TableInfo:
+    """Read the grids of a scatterkit BRDF table and check that it is one.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file written by :func:`scatterkit.tables.brdf_table` (layout in
+        :mod:`scatterkit.tables`).
+
+    Returns
+    -------
+    TableInfo
+
+    Raises
+    ------
+    TableError
+        The file is missing or unreadable, is not a scatterkit table (variables ``brdf``,
+        ``albedo``, ``albedo_specular`` with the table's dimensions), has grids that are not
+        finite and ascending, or holds no finite albedo (NaN-only content).
+    """
+    path = Path(path)
+    ds = _open(path)
+    try:
+        th = np.asarray(ds["theta_i"].values, dtype=float)
+        ratio = np.asarray(ds["source_ratio"].values, dtype=float)
+        wl = np.asarray(ds["wavelength"].values, dtype=float)
+        res = int(ds.sizes["u"])
+        if int(ds.sizes["v"]) != res:
+            raise TableError(f"{path}: the direction grid is not square ({ds.sizes['v']} x {res})")
+        for name, grid in (("theta_i", th), ("source_ratio", ratio), ("wavelength", wl)):
+            if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
+                raise TableError(f"{path}: coordinate {name!r} is empty, not finite or not "
+                                 "ascending")
+        if th.min() < 0 or th.max() >= math.pi / 2 or ratio.min() < 0 or ratio.max() >= 1:
+            raise TableError(f"{path}: theta_i must lie in [0, pi/2) and source_ratio in [0, 1)")
+        albedo = np.asarray(ds["albedo"].values, dtype=float)
+        if not np.any(np.isfinite(albedo)):
+            raise TableError(f"{path}: the table holds no finite value (NaN-only albedo)")
+        edges = (np.asarray(ds["wavelength_edges"].values, dtype=float)
+                 if "wavelength_edges" in ds.variables else None)
+        attrs = ds.attrs
+        phi = float(attrs.get("phi_i_rad", 0.0))
+        if not math.isfinite(phi):
+            raise TableError(f"{path}: attribute phi_i_rad is not finite")
+        size = (float(attrs.get("patch_size_x_m", np.nan)),
+                float(attrs.get("patch_size_y_m", np.nan)))
+        return TableInfo(path=path, theta_i_rad=_readonly(th), source_ratio=_readonly(ratio),
+                         wavelengths_m=_readonly(wl),
+                         wavelength_edges_m=None if edges is None else _readonly(edges),
+                         phi_i_rad=phi, resolution=res,
+                         material=str(attrs.get("material", "")), patch_size_m=size,
+                         surface_file=str(attrs.get("surface_file", "")))
+    finally:
+        ds.close()
+
+
+# -- the stack --------------------------------------------------------------------------------
+class DiffractiveStack(NamedTuple):
+    """All diffractive materials of a scene as flat numba-ready arrays (C-contiguous).
+
+    Indexing: material ``d`` owns the azimuth tables ``mat_tab0[d] .. + mat_ntab[d]``, the
+    incidence grid ``theta_rad[mat_th0[d] : + mat_nth[d]]`` and the ratio grid
+    ``log_ratio[mat_r0[d] : + mat_nr[d]]``. Its (theta, ratio) node ``(i, j)`` is material
+    node ``m = mat_node0[d] + i * nr + j`` (delta data) and, in table ``t``, grid node
+    ``k = tab_node0[t] + i * nr + j`` whose ``res x res`` cells are rows
+    ``node_cell0[k] + iv * res + iu`` of ``brdf``/``pmf``/``cdf_u`` and whose rows are
+    ``node_row0[k] + iv`` of ``cdf_v``. With ``N`` the number of grid nodes (sum over tables
+    of n_theta n_ratio), ``C = N res^2`` cells and ``n_lambda`` scene bins, the memory is
+    ``C (4 n_lambda + 16) + 8 N res + 40 N`` bytes: a 9 x 16 table at resolution 64 with 16
+    bins is 9 x 16 x 4096 x (64 + 16) B = 47 MB (38 MB of it the BRDF); a geometric material
+    (45 theta nodes, one ratio) at resolution 64 with 16 bins is 15 MB per azimuth table.
+
+    Attributes
+    ----------
+    wavelengths_m : (n_lambda,) float64
+        The scene's bin wavelengths, metres (the length of every ``out`` array).
+    mat_mode, mat_symmetry : (n_mat,) int32
+        0 wave / 1 geometric; 0 isotropic / 1 mirror / 2 none.
+    mat_res : (n_mat,) int32
+        Direction-grid resolution.
+    mat_tab0, mat_ntab : (n_mat,) int32
+        First azimuth table and their number.
+    mat_th0, mat_nth, mat_r0, mat_nr : (n_mat,) int32
+        Offsets and sizes of the incidence and ratio grids.
+    mat_node0 : (n_mat,) int64
+        First material (theta, ratio) node.
+    theta_rad, sin_theta : (sum n_theta,) float64
+        Incidence nodes, rad, and their sines.
+    log_ratio : (sum n_ratio,) float64
+        :math:`\\log(\\max(\\rho/s, \\text{RATIO\\_FLOOR}))` of the ratio nodes.
+    node_delta : (n_mnodes,) uint8
+        1 where the node's specular peak is split off as a delta (module docstring).
+    spec : (n_mnodes, n_lambda) float64
+        Delta reflectance per bin (``albedo_specular``, 0 where not split).
+    spec_mean : (n_mnodes,) float64
+        Its mean over the bins.
+    tab_phi, tab_cos, tab_sin : (n_tab,) float64
+        Azimuth of each table's incidence, rad, ascending within a material, and its cos/sin.
+    tab_node0 : (n_tab,) int64
+        First grid node of each table.
+    node_cell0, node_row0 : (N,) int64
+        First cell (row of ``brdf``) and first row (of ``cdf_v``) of each grid node.
+    node_diffuse : (N,) float64
+        Mean over the bins of :math:`\\sum f h^2` of the stored grid (hemispherical integral
+        of the non-delta part), for the delta probability.
+    brdf : (C, n_lambda) float32
+        BRDF in 1/sr at the cell centres, NaN replaced by 0, delta split off; 4 n_lambda B/cell.
+    pmf : (C,) float64
+        Probability of each cell in its node's sampling distribution; 8 B/cell.
+    cdf_u : (C,) float64
+        Conditional CDF along u within each row (value at the cell's right edge); 8 B/cell.
+    cdf_v : (N res,) float64
+        Marginal CDF over the rows of each node (value at the row's upper edge); 8 B/row.
+    """
+
+    wavelengths_m: np.ndarray
+    mat_mode: np.ndarray
+    mat_symmetry: np.ndarray
+    mat_res: np.ndarray
+    mat_tab0: np.ndarray
+    mat_ntab: np.ndarray
+    mat_th0: np.ndarray
+    mat_nth: np.ndarray
+    mat_r0: np.ndarray
+    mat_nr: np.ndarray
+    mat_node0: np.ndarray
+    theta_rad: np.ndarray
+    sin_theta: np.ndarray
+    log_ratio: np.ndarray
+    node_delta: np.ndarray
+    spec: np.ndarray
+    spec_mean: np.ndarray
+    tab_phi: np.ndarray
+    tab_cos: np.ndarray
+    tab_sin: np.ndarray
+    tab_node0: np.ndarray
+    node_cell0: np.ndarray
+    node_row0: np.ndarray
+    node_diffuse: np.ndarray
+    brdf: np.ndarray
+    pmf: np.ndarray
+    cdf_u: np.ndarray
+    cdf_v: np.ndarray
+
+
+def stack_nbytes(stack: DiffractiveStack) -> int:
+    """Bytes held by the arrays of a stack."""
+    return int(sum(np.asarray(a).nbytes for a in stack))
+
+
+@dataclass
+class _Material:
+    """One material on its way into the stack (Python side of :func:`build_stack`)."""
+
+    mode: int
+    symmetry: int
+    res: int
+    theta: np.ndarray            # (nth,)
+    ratio: np.ndarray            # (nr,)
+    phis: list[float]
+    grids: list[np.ndarray]      # per table: (nth, nr, res, res, nl) float32, zeros for NaN
+    delta: np.ndarray            # (nth, nr) bool
+    spec: np.ndarray             # (nth, nr, nl) float64 (0 where not split)
+
+
+def _resample_matrix(src_wl: np.ndarray, dst_wl: np.ndarray, what: str) -> np.ndarray:
+    """Linear-interpolation weights (n_dst, n_src) from the table's wavelengths to the scene's."""
+    lo, hi = src_wl[0], src_wl[-1]
+    bad = (dst_wl < lo * (1 - 1e-9)) | (dst_wl > hi * (1 + 1e-9))
+    if np.any(bad):
+        raise TableError(
+            f"{what}: the scene's wavelengths {dst_wl.min() * 1e9:.5g}-{dst_wl.max() * 1e9:.5g} "
+            f"nm are not inside the table's {lo * 1e9:.5g}-{hi * 1e9:.5g} nm")
+    mat = np.zeros((dst_wl.size, src_wl.size))
+    if src_wl.size == 1:
+        mat[:, 0] = 1.0
+        return mat
+    x = np.clip(dst_wl, lo, hi)
+    i = np.clip(np.searchsorted(src_wl, x, side="right") - 1, 0, src_wl.size - 2)
+    w = (x - src_wl[i]) / (src_wl[i + 1] - src_wl[i])
+    rows = np.arange(dst_wl.size)
+    mat[rows, i] += 1.0 - w
+    mat[rows, i + 1] += w
+    return mat
+
+
+def _cell_centres(res: int) -> tuple[np.ndarray, np.ndarray]:
+    from ..lobe import direction_grid
+
+    u, v = direction_grid(res)
+    uu, vv = np.meshgrid(u, v)  # [iv, iu]
+    return uu, vv
+
+
+def _is_resolved(ratio: float, theta: float, res: int) -> bool:
+    """The delta-split criterion of one (theta, ratio) node (module docstring)."""
+    return ratio * math.cos(theta) >= RESOLVED_SEMI_AXIS_CELLS * 2.0 / res
+
+
+def blank_radius(ratio: float, resolution: int, lobe: float = 0.0) -> float:
+    """Radius (direction cosines) of the disk blanked around the mirror direction of a split
+    node: :math:`\\rho/s + \\max(2h, 2\\lambda_{max}/L)`, ``lobe`` being the main-lobe
+    half-width :math:`2\\lambda_{max}/L` of the Hann-windowed patch (0 if unknown)."""
+    return ratio + max(2.0 * 2.0 / resolution, lobe)
+
+
+def _fill_peak(grid: np.ndarray, valid: np.ndarray, uu: np.ndarray, vv: np.ndarray,
+               mu: float, mv: float, radius: float, ring_width: float,
+               energy: np.ndarray | None = None) -> None:
+    """Blank the cells within ``radius`` of (mu, mv) and refill them from the ring around.
+
+    ``grid`` (res, res, nl) is modified in place; ``valid`` (res, res) marks cells with data.
+    The fill is a least-squares quadratic in (u, v) through the ring cells, per wavelength,
+    clamped at zero (a constant, the ring mean, when the ring has too few cells). With
+    ``energy`` (nl,), the wanted grid sum of the whole node (albedo minus the delta, in units
+    of f, i.e. divided by the cell area), the difference is added as the smooth bump
+    :math:`c(1 - r^2/r_b^2)^2` that vanishes on the blank's edge, with ``c`` bounded so that
+    the fill stays within [0, 2 max(ring)].
+    """
+    r = np.hypot(uu - mu, vv - mv)
+    blank = (r < radius) & valid
+    if not blank.any():
+        return
+    ring = (r >= radius) & (r < radius + ring_width) & valid
+    vals = grid[ring].astype(np.float64)                           # (n_ring, nl)
+    n_blank = int(blank.sum())
+    if vals.shape[0] >= _MIN_RING:
+        x = (uu[ring] - mu) / radius
+        y = (vv[ring] - mv) / radius
+        a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
+        coef, *_ = np.linalg.lstsq(a, vals, rcond=None)
+        xb = (uu[blank] - mu) / radius
+        yb = (vv[blank] - mv) / radius
+        ab = np.stack([np.ones_like(xb), xb, yb, xb * xb, xb * yb, yb * yb], axis=1)
+        fill = np.maximum(ab @ coef, 0.0)
+    elif vals.shape[0] > 0:
+        fill = np.broadcast_to(vals.mean(axis=0), (n_blank, vals.shape[1])).copy()
+    else:
+        fill = np.zeros((n_blank, grid.shape[-1]))
+    if energy is not None:
+        bump = (1.0 - (r[blank] / radius) ** 2) ** 2                # (n_blank,)
+        outside = grid[~blank].astype(np.float64).sum(axis=0)
+        deficit = np.asarray(energy, dtype=float) - outside - fill.sum(axis=0)
+        c = deficit / bump.sum()
+        top = 2.0 * (vals.max(axis=0) if vals.size else fill.max(axis=0, initial=0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            floor = np.where(bump[:, None] > 0, -fill / bump[:, None], -np.inf).max(axis=0)
+        c = np.where(np.isfinite(c), np.clip(c, floor, np.maximum(top - fill.max(axis=0), 0)),
+                     0.0)
+        fill = np.maximum(fill + c[None, :] * bump[:, None], 0.0)
+    grid[blank] = fill.astype(grid.dtype)
+
+
+def _load_wave(spec: Any, tables: list[Path], sym: int, wl: np.ndarray, label: str) -> _Material:
+    infos = [load_table_info(p) for p in tables]
+    first = infos[0]
+    for info in infos[1:]:
+        same = (info.resolution == first.resolution
+                and info.theta_i_rad.shape == first.theta_i_rad.shape
+                and np.allclose(info.theta_i_rad, first.theta_i_rad, rtol=0, atol=1e-9)
+                and info.source_ratio.shape == first.source_ratio.shape
+                and np.allclose(info.source_ratio, first.source_ratio, rtol=1e-9, atol=0))
+        if not same:
+            raise TableError(f"{label}: tables {first.path} and {info.path} differ in their "
+                             "theta_i, source_ratio or resolution grids (they must share them)")
+    phis = [_table_phi(info, sym, label) for info in infos]
+    order = np.argsort(phis, kind="stable")
+    phis = [phis[i] for i in order]
+    infos = [infos[i] for i in order]
+    if len(set(np.round(phis, 9))) != len(phis):
+        raise TableError(f"{label}: two tables have the same incidence azimuth")
+    res = first.resolution
+    theta = np.asarray(first.theta_i_rad)
+    ratio = np.asarray(first.source_ratio)
+    uu, vv = _cell_centres(res)
+    inside = uu * uu + vv * vv < 1.0
+    cell = 2.0 / res
+    delta = np.array([[not _is_resolved(float(r), float(t), res) for r in ratio]
+                      for t in theta])
+    grids = []
+    spec_sum = np.zeros((theta.size, wl.size))
+    for info, phi in zip(infos, phis, strict=True):
+        ds = _open(info.path)
+        try:
+            brdf = np.asarray(ds["brdf"].transpose("theta_i", "source_ratio", "wavelength",
+                                                   "v", "u").values, dtype=np.float32)
+            aspec = np.asarray(ds["albedo_specular"].transpose("theta_i", "wavelength").values,
+                               dtype=float)
+            albedo = np.asarray(ds["albedo"].transpose("theta_i", "source_ratio",
+                                                       "wavelength").values, dtype=float)
+        finally:
+            ds.close()
+        finite = np.isfinite(brdf)
+        node_ok = finite.any(axis=(2, 3, 4))
+        if not node_ok.all():
+            i, j = np.argwhere(~node_ok)[0]
+            raise TableError(f"{info.path}: the BRDF at theta_i = {math.degrees(theta[i]):.4g} "
+                             f"deg, rho/s = {ratio[j]:.4g} is NaN everywhere")
+        valid_all = finite.any(axis=2) & inside                    # (nth, nr, res, res)
+        brdf = np.where(finite, brdf, np.float32(0.0))
+        mat = _resample_matrix(info.wavelengths_m, wl, f"{label}: table {info.path}")
+        # (nth, nr, nl_tab, res, res) -> (nth, nr, res, res, nl_scene)
+        grid = np.ascontiguousarray(
+            np.tensordot(brdf, mat.astype(np.float32), axes=([2], [1])), dtype=np.float32)
+        aspec_s = np.nan_to_num(aspec) @ mat.T                     # (nth, nl_scene)
+        albedo_s = albedo @ mat.T                                  # (nth, nr, nl_scene)
+        spec_sum += aspec_s
+        patch = np.nanmin(np.asarray(info.patch_size_m, dtype=float))
+        lobe = 2.0 * float(info.wavelengths_m[-1]) / patch if np.isfinite(patch) else 0.0
+        for i, t in enumerate(theta):
+            mu = -math.sin(t) * math.cos(phi)
+            mv = -math.sin(t) * math.sin(phi)
+            for j, r in enumerate(ratio):
+                if delta[i, j]:
+                    if not np.all(np.isfinite(aspec[i])):
+                        raise TableError(f"{info.path}: albedo_specular is NaN at theta_i = "
+                                         f"{math.degrees(t):.4g} deg, needed for the delta")
+                    energy = (albedo_s[i, j] - aspec_s[i]) / cell**2
+                    _fill_peak(grid[i, j], valid_all[i, j], uu, vv, mu, mv,
+                               blank_radius(float(r), res, lobe), 2.0 * cell,
+                               energy if np.all(np.isfinite(energy)) else None)
+        grids.append(grid)
+    spec = np.where(delta[:, :, None], (spec_sum / len(infos))[:, None, :], 0.0)
+    return _Material(mode=0, symmetry=sym, res=res, theta=theta, ratio=ratio, phis=phis,
+                     grids=grids, delta=delta, spec=spec)
+
+
+def _table_phi(info: TableInfo, sym: int, label: str) -> float:
+    phi = info.phi_i_rad
+    if sym == 1:
+        if phi < -1e-9 or phi > math.pi / 2 + 1e-9:
+            raise TableError(f"{label}: symmetry 'mirror' needs tables with phi_i in [0, 90] "
+                             f"deg; {info.path} has {math.degrees(phi):.4g} deg")
+        return min(max(phi, 0.0), math.pi / 2)
+    if sym == 2:
+        return phi % (2 * math.pi)
+    return phi
+
+
+# -- geometric mode ---------------------------------------------------------------------------
+def _slope_pdf(hm: Any, sym: int) -> tuple[np.ndarray, float, float]:
+    """Histogram density P(s_x, s_y) of the map's slopes (unit integral over the plane).
+
+    Returns the density on bin centres ``[-s_max + (k + 1/2) ds]`` (index [iy, ix]), s_max and
+    ds. Slopes from central differences (interior points, NaN-free pairs only).
+    """
+    h = np.asarray(hm.heights_m, dtype=float)
+    if h.shape[0] < 3 or h.shape[1] < 3:
+        raise ScatterkitValueError(f"the height map ({h.shape}) is too small for slopes")
+    sx = (h[1:-1, 2:] - h[1:-1, :-2]) / (2 * hm.pitch_x_m)
+    sy = (h[2:, 1:-1] - h[:-2, 1:-1]) / (2 * hm.pitch_y_m)
+    ok = np.isfinite(sx) & np.isfinite(sy)
+    sx, sy = sx[ok], sy[ok]
+    if sx.size < 16:
+        raise ScatterkitValueError("the height map has fewer than 16 valid slope samples")
+    if sym == 0:  # isotropic: 16 rotations
+        ang = np.arange(16) * (2 * math.pi / 16)
+        c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
+        sx, sy = (c * sx - s * sy).ravel(), (s * sx + c * sy).ravel()
+    elif sym == 1:  # mirror: the four reflections
+        sx = np.concatenate([sx, -sx, sx, -sx])
+        sy = np.concatenate([sy, sy, -sy, -sy])
+    n_total = sx.size
+    s_max = 1.1 * float(np.quantile(np.maximum(np.abs(sx), np.abs(sy)), 0.999))
+    s_max = max(s_max, 1e-6)
+    n_bins = int(np.clip(round(math.sqrt(n_total) / 4), 24, 128))
+    ds = 2 * s_max / n_bins
+    hist, _, _ = np.histogram2d(sy, sx, bins=n_bins, range=[[-s_max, s_max], [-s_max, s_max]])
+    k = np.array([0.25, 0.5, 0.25])  # smoothed by one bin
+    hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 0, hist)
+    hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, hist)
+    return hist / (n_total * ds * ds), s_max, ds
+
+
+def _fresnel_lookup(conductor: str, wl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """F(theta_d) per scene bin on a fine grid of cos(theta_d): (cos grid, (n, nl) values)."""
+    cos_grid = np.linspace(0.0, 1.0, 2049)
+    if str(conductor).strip().lower() == "perfect":
+        return cos_grid, np.ones((cos_grid.size, wl.size))
+    from ..materials import Material
+    from ..polarization import fresnel_reflectance
+
+    eps = Material.resolve(conductor).index(wl) ** 2
+    theta = np.arccos(cos_grid)
+    return cos_grid, fresnel_reflectance(theta[:, None], eps[None, :])
+
+
+def _geometric_grid(pdf: np.ndarray, s_max: float, ds: float, theta: float, phi: float,
+                    res: int, fres: tuple[np.ndarray, np.ndarray], sub: int = 4) -> np.ndarray:
+    """Cell averages of the slope-distribution BRDF for one incidence: (res, res, nl)."""
+    from scipy.ndimage import map_coordinates
+
+    cos_grid, fvals = fres
+    nl = fvals.shape[1]
+    cell = 2.0 / res
+    off = (np.arange(sub) + 0.5) / sub * cell
+    edges = -1.0 + np.arange(res) * cell
+    ex = (edges[None, :, None, None] + off[None, None, None, :])       # [., iu, ., su]
+    ey = (edges[:, None, None, None] + off[None, None, :, None])       # [iv, ., sv, .]
+    ex, ey = np.broadcast_arrays(ex, ey)
+    ex, ey = ex.reshape(-1), ey.reshape(-1)
+    r2 = ex * ex + ey * ey
+    ok = r2 < 1.0
+    out = np.zeros((ex.size, nl))
+    ci = math.cos(theta)
+    wix, wiy = math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi)
+    ez = np.sqrt(np.clip(1.0 - r2[ok], 0.0, None))
+    hx, hy, hz = ex[ok] + wix, ey[ok] + wiy, ez + ci
+    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx / norm, hy / norm, hz / norm
+    cos_d = np.clip(wix * hx + wiy * hy + ci * hz, 0.0, 1.0)
+    good = hz > 1e-9
+    slope_x = np.where(good, -hx / np.where(good, hz, 1.0), 1e9)
+    slope_y = np.where(good, -hy / np.where(good, hz, 1.0), 1e9)
+    coords = np.stack([(slope_y + s_max) / ds - 0.5, (slope_x + s_max) / ds - 0.5])
+    p = map_coordinates(pdf, coords, order=1, mode="constant", cval=0.0)
+    base = np.where(good, p / (4.0 * ci * np.maximum(ez, 1e-12) * hz**4), 0.0)
+    for il in range(nl):
+        out[ok, il] = base * np.interp(cos_d, cos_grid, fvals[:, il])
+    out = out.reshape(res, res, sub, sub, nl).mean(axis=(2, 3))
+    return out.astype(np.float32)
+
+
+def _load_geometric(spec: Any, tables: list[Path], sym: int, wl: np.ndarray,
+                    label: str) -> _Material:
+    from ..heightmap import HeightMap
+
+    infos = [load_table_info(p) for p in tables]
+    surface = getattr(spec, "surface", None)
+    if surface is None and infos and infos[0].surface_file:
+        surface = infos[0].surface_file
+    if surface is None:
+        raise ScatterkitValueError(f"{label}: mode 'geometric' needs a surface (height map)")
+    if not isinstance(surface, HeightMap):
+        from scatterkit.data_formats import read
+
+        kw = {}
+        if getattr(spec, "surface_z_unit", None) is not None:
+            kw["z_unit"] = spec.surface_z_unit
+        if getattr(spec, "surface_pitch", None) is not None:
+            kw["pitch"] = spec.surface_pitch
+        surface = read(Path(surface), **kw)
+    conductor = getattr(spec, "conductor", None) or (infos[0].material if infos else None)
+    if not conductor:
+        raise ScatterkitValueError(f"{label}: mode 'geometric' needs a conductor material")
+    res = int(getattr(spec, "resolution", None) or (infos[0].resolution if infos
+                                                     else GEOMETRIC_RESOLUTION))
+    pdf, s_max, ds = _slope_pdf(surface, sym)
+    fres = _fresnel_lookup(str(conductor), wl)
+    theta = np.radians(np.asarray(GEOMETRIC_THETA_DEG))
+    phis = {0: [0.0], 1: [0.0, math.pi / 2], 2: [k * math.pi / 2 for k in range(4)]}[sym]
+    grids = []
+    for phi in phis:
+        g = np.stack([_geometric_grid(pdf, s_max, ds, float(t), phi, res, fres)
+                      for t in theta])
+        grids.append(np.ascontiguousarray(g[:, None]))            # one ratio node
+    return _Material(mode=1, symmetry=sym, res=res, theta=theta, ratio=np.array([0.0]),
+                     phis=phis, grids=grids, delta=np.zeros((theta.size, 1), bool),
+                     spec=np.zeros((theta.size, 1, wl.size)))
+
+
+# -- sampling tables --------------------------------------------------------------------------
+def _sampling_tables(grid: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, ...]:
+    """pmf, conditional u-CDF, marginal v-CDF and hemispherical integral of each node.
+
+    ``grid`` (nth, nr, res, res, nl). Returns pmf (nth, nr, res, res), cdf_u (same),
+    cdf_v (nth, nr, res) and diffuse (nth, nr) = mean over bins of sum f h^2.
+    """
+    res = grid.shape[2]
+    m = grid.astype(np.float64).mean(axis=-1)
+    pad = np.pad(m, [(0, 0), (0, 0), (1, 1), (1, 1)])
+    box = sum(pad[:, :, 1 + dy:1 + dy + res, 1 + dx:1 + dx + res]
+              for dy in (-1, 0, 1) for dx in (-1, 0, 1)) / 9.0
+    q = 0.5 * m + 0.5 * box
+    total = q.sum(axis=(2, 3), keepdims=True)
+    empty = total[..., 0, 0] <= 0
+    q = np.where(empty[..., None, None], inside.astype(float), q)
+    pmf = q / q.sum(axis=(2, 3), keepdims=True)
+    rows = pmf.sum(axis=3)                                          # (nth, nr, res)
+    cdf_v = np.cumsum(rows, axis=2)
+    cdf_v /= cdf_v[..., -1:]
+    cdf_v[..., -1] = 1.0
+    csum = np.cumsum(pmf, axis=3)
+    uniform = np.broadcast_to((np.arange(res) + 1.0) / res, csum.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cdf_u = np.where(rows[..., None] > 0, csum / rows[..., None], uniform)
+    cdf_u[..., -1] = 1.0
+    diffuse = m.sum(axis=(2, 3)) * (2.0 / res) ** 2
+    return pmf, cdf_u, cdf_v, diffuse
+
+
+def _attr(spec: Any, name: str, default: Any = None) -> Any:
+    return getattr(spec, name, default)
+
+
+def build_stack(materials: list[Any], sampling: Any) -> DiffractiveStack:
+    """Load, resample, split and concatenate every diffractive material of a scene.
+
+    Parameters
+    ----------
+    materials : list
+        One object per diffractive material, in the order of the material index ``d`` the
+        kernels take, with attributes ``tables`` (tuple of paths), ``symmetry``
+        (``"isotropic"`` | ``"mirror"`` | ``"none"``), ``mode`` (``"wave"`` |
+        ``"geometric"``), ``surface`` (a :class:`scatterkit.HeightMap` or a path; geometric
+        mode only), ``conductor`` (a :meth:`scatterkit.materials.Material.resolve` name or
+        ``"perfect"``; geometric mode, default the table's material) and optionally
+        ``surface_z_unit``, ``surface_pitch`` (read options of the surface file), ``name``
+        and ``resolution`` (geometric mode without tables; default 64). Missing attributes
+        take these defaults (duck typing: ``scene.DiffractiveSpec`` or any simple object).
+    sampling : scatterkit.spectra.SpectralSampling
+        The scene's wavelength bins; every table is resampled onto ``sampling.wavelengths_m``.
+
+    Returns
+    -------
+    DiffractiveStack
+        Also valid (empty) for an empty list.
+
+    Raises
+    ------
+    TableError
+        A table is missing or not a scatterkit table, the tables of one material disagree in
+        their grids or azimuths, or the scene's wavelengths lie outside a table's range.
+    ScatterkitValueError
+        Unknown ``symmetry`` or ``mode``, no tables in wave mode, no surface or conductor in
+        geometric mode, an isotropic material with more than one table.
+    """
+    wl = np.asarray(sampling.wavelengths_m, dtype=np.float64)
+    mats: list[_Material] = []
+    for d, spec in enumerate(materials):
+        label = f"diffractive material {_attr(spec, 'name', None) or d!r}"
+        sym_name = str(_attr(spec, "symmetry", "isotropic") or "isotropic")
+        mode_name = str(_attr(spec, "mode", "wave") or "wave")
+        if sym_name not in _SYMMETRIES:
+            raise ScatterkitValueError(f"{label}: symmetry must be one of "
+                                       f"{tuple(_SYMMETRIES)}, got {sym_name!r}")
+        if mode_name not in _MODES:
+            raise ScatterkitValueError(f"{label}: mode must be 'wave' or 'geometric', got "
+                                       f"{mode_name!r}")
+        sym = _SYMMETRIES[sym_name]
+        tables = [Path(p) for p in (_attr(spec, "tables", ()) or ())]
+        if _MODES[mode_name] == 0:
+            if not tables:
+                raise ScatterkitValueError(f"{label}: mode 'wave' needs at least one table")
+            if sym == 0 and len(tables) > 1:
+                raise ScatterkitValueError(
+                    f"{label}: symmetry 'isotropic' takes one table, got {len(tables)}; use "
+                    "'mirror' or 'none' for tables at several azimuths")
+            mats.append(_load_wave(spec, tables, sym, wl, label))
+        else:
+            mats.append(_load_geometric(spec, tables, sym, wl, label))
+    return _assemble(mats, wl)
+
+
+def _assemble(mats: list[_Material], wl: np.ndarray) -> DiffractiveStack:
+    nl = wl.size
+    i32, i64, f64 = np.int32, np.int64, np.float64
+    n_mat = len(mats)
+    mat = {k: np.zeros(n_mat, i32) for k in ("mode", "sym", "res", "tab0", "ntab", "th0",
+                                             "nth", "r0", "nr")}
+    mat_node0 = np.zeros(n_mat, i64)
+    thetas, ratios, deltas, specs = [], [], [], []
+    tab_phi, tab_node0 = [], []
+    node_cell0, node_row0, node_diff = [], [], []
+    brdfs, pmfs, cdfus, cdfvs = [], [], [], []
+    n_th = n_r = n_mnode = n_tab = n_node = n_cell = n_row = 0
+    for d, m in enumerate(mats):
+        nth, nr, res = m.theta.size, m.ratio.size, m.res
+        for key, val in (("mode", m.mode), ("sym", m.symmetry), ("res", res), ("tab0", n_tab),
+                         ("ntab", len(m.phis)), ("th0", n_th), ("nth", nth), ("r0", n_r),
+                         ("nr", nr)):
+            mat[key][d] = val
+        mat_node0[d] = n_mnode
+        thetas.append(m.theta)
+        ratios.append(np.log(np.maximum(m.ratio, RATIO_FLOOR)))
+        deltas.append(m.delta.reshape(-1))
+        specs.append(m.spec.reshape(-1, nl))
+        n_th += nth
+        n_r += nr
+        n_mnode += nth * nr
+        uu, vv = _cell_centres(res)
+        inside = uu * uu + vv * vv < 1.0
+        for phi, grid in zip(m.phis, m.grids, strict=True):
+            tab_phi.append(phi)
+            tab_node0.append(n_node)
+            pmf, cdf_u, cdf_v, diffuse = _sampling_tables(grid, inside)
+            k = nth * nr
+            node_cell0.append(n_cell + np.arange(k, dtype=i64) * res * res)
+            node_row0.append(n_row + np.arange(k, dtype=i64) * res)
+            node_diff.append(diffuse.reshape(-1))
+            brdfs.append(grid.reshape(-1, nl))
+            pmfs.append(pmf.reshape(-1))
+            cdfus.append(cdf_u.reshape(-1))
+            cdfvs.append(cdf_v.reshape(-1))
+            n_tab += 1
+            n_node += k
+            n_cell += k * res * res
+            n_row += k * res
+
+    def cat(parts: list[np.ndarray], dtype: Any, shape: tuple[int, ...] = (0,)) -> np.ndarray:
+        if not parts:
+            return np.zeros(shape, dtype)
+        return np.ascontiguousarray(np.concatenate(parts), dtype=dtype)
+
+    theta = cat(thetas, f64)
+    spec = cat(specs, f64, (0, nl))
+    phis = np.asarray(tab_phi, f64)
+    return DiffractiveStack(
+        wavelengths_m=np.array(wl, f64),  # a writable copy: one numba type for all arrays
+        mat_mode=mat["mode"], mat_symmetry=mat["sym"], mat_res=mat["res"],
+        mat_tab0=mat["tab0"], mat_ntab=mat["ntab"], mat_th0=mat["th0"], mat_nth=mat["nth"],
+        mat_r0=mat["r0"], mat_nr=mat["nr"], mat_node0=mat_node0,
+        theta_rad=theta, sin_theta=np.sin(theta), log_ratio=cat(ratios, f64),
+        node_delta=cat(deltas, np.uint8), spec=spec,
+        spec_mean=np.ascontiguousarray(spec.mean(axis=1) if nl else np.zeros(len(spec))),
+        tab_phi=phis, tab_cos=np.cos(phis), tab_sin=np.sin(phis),
+        tab_node0=np.asarray(tab_node0, i64), node_cell0=cat(node_cell0, i64),
+        node_row0=cat(node_row0, i64), node_diffuse=cat(node_diff, f64),
+        brdf=cat(brdfs, np.float32, (0, nl)), pmf=cat(pmfs, f64), cdf_u=cat(cdfus, f64),
+        cdf_v=cat(cdfvs, f64),
+    )
+
+
+# -- numba kernels ----------------------------------------------------------------------------
+# The public kernels take the stack; the helpers take only the arrays they need (passing the
+# whole 28-array tuple into a non-inlined call costs ~0.3 us, more than the work itself).
+@njit(cache=True)
+def _bracket(grid, off, n, x):  # pragma: no cover - numba
+    """Index i and weight w of x between grid[off+i] and grid[off+i+1] (clamped)."""
+    if n <= 1 or x <= grid[off]:
+        return 0, 0.0
+    if x >= grid[off + n - 1]:
+        return n - 2, 1.0
+    lo = 0
+    hi = n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if grid[off + mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    return lo, (x - grid[off + lo]) / (grid[off + lo + 1] - grid[off + lo])
+
+
+@njit(cache=True)
+def _frame(sym, ct, st, wix, wiy):  # pragma: no cover - numba
+    """(c, s, sx, sy): the table frame is x' = sx (c x - s y), y' = sy (s x + c y).
+
+    ``ct``, ``st``: cos/sin of the azimuth of the (single) table of an isotropic material.
+    """
+    if sym == 0:
+        r = math.sqrt(wix * wix + wiy * wiy)
+        if r < 1e-12:
+            return 1.0, 0.0, 1.0, 1.0
+        cw = wix / r
+        sw = wiy / r
+        # rotate wi onto the table's azimuth: by phi_t - phi_wi
+        return ct * cw + st * sw, st * cw - ct * sw, 1.0, 1.0
+    if sym == 1:
+        return 1.0, 0.0, (-1.0 if wix < 0.0 else 1.0), (-1.0 if wiy < 0.0 else 1.0)
+    return 1.0, 0.0, 1.0, 1.0
+
+
+@njit(cache=True)
+def _tables(tab_phi, t0, n, sym, wix, wiy):  # pragma: no cover - numba
+    """The (up to two) azimuth tables for a wi already in the table frame, with weights."""
+    if n == 1:
+        return t0, 1.0, t0, 0.0
+    phi = math.atan2(wiy, wix)
+    if sym == 2:
+        two_pi = 2.0 * math.pi
+        if phi < 0.0:
+            phi += two_pi
+        k = n - 1
+        for j in range(n):
+            if tab_phi[t0 + j] <= phi:
+                k = j
+        a = tab_phi[t0 + k]
+        if a > phi:
+            a -= two_pi
+        k2 = (k + 1) % n
+        b = tab_phi[t0 + k2]
+        if b <= a:
+            b += two_pi
+        if b <= phi:  # numerically at the wrap
+            return t0 + k, 1.0, t0 + k2, 0.0
+        w = (phi - a) / (b - a)
+        return t0 + k, 1.0 - w, t0 + k2, w
+    i, w = _bracket(tab_phi, t0, n, phi)
+    return t0 + i, 1.0 - w, t0 + i + 1, w
+
+
+@njit(cache=True)
+def _accum_node(brdf, cell0, res, ex, ey, w, out):  # pragma: no cover - numba
+    """out += w * bilinear BRDF of one grid node at direction cosines (ex, ey)."""
+    nl = out.shape[0]
+    h = 2.0 / res
+    px = (ex + 1.0) / h - 0.5
+    py = (ey + 1.0) / h - 0.5
+    if px <= -1.0 or py <= -1.0 or px >= res or py >= res:
+        return
+    ix = math.floor(px)
+    iy = math.floor(py)
+    fx = px - ix
+    fy = py - iy
+    for dy in range(2):
+        jy = iy + dy
+        if jy < 0 or jy >= res:
+            continue
+        wy = fy if dy == 1 else 1.0 - fy
+        for dx in range(2):
+            jx = ix + dx
+            if jx < 0 or jx >= res:
+                continue
+            ww = w * wy * (fx if dx == 1 else 1.0 - fx)
+            if ww == 0.0:
+                continue
+            row = cell0 + jy * res + jx
+            for q in range(nl):
+                out[q] += ww * brdf[row, q]
+
+
+@njit(cache=True)
+def _eval_core(brdf, node_cell0, tab_node0, tab_phi, tab_cos, tab_sin, theta_rad, sin_theta,
+               log_ratio, sym, t0, ntab, th0, nth, r0, nr, res, wix, wiy, theta, lr, wox, woy,
+               out):  # pragma: no cover - numba
+    """out += BRDF for wi, wo in the table frame (azimuth tables blended, theta and ratio
+    interpolated, each node looked up at the same surface frequency)."""
+    ta, wa, tb, wb = _tables(tab_phi, t0, ntab, sym, wix, wiy)
+    i, wth = _bracket(theta_rad, th0, nth, theta)
+    j, wr = _bracket(log_ratio, r0, nr, lr)
+    for p in range(2):
+        t = ta if p == 0 else tb
+        wt = wa if p == 0 else wb
+        if wt == 0.0:
+            continue
+        ct = tab_cos[t]
+        st = tab_sin[t]
+        for a in range(2):
+            w_a = wth if a == 1 else 1.0 - wth
+            if w_a == 0.0:
+                continue
+            sk = sin_theta[th0 + i + a]
+            ex = wox + wix - sk * ct
+            ey = woy + wiy - sk * st
+            for b in range(2):
+                w_b = wr if b == 1 else 1.0 - wr
+                if w_b == 0.0:
+                    continue
+                node = tab_node0[t] + (i + a) * nr + (j + b)
+                _accum_node(brdf, node_cell0[node], res, ex, ey, wt * w_a * w_b, out)
+
+
+@njit(cache=True)
+def _spec_core(theta_rad, log_ratio, node_delta, spec, spec_mean, th0, nth, r0, nr, m0, theta,
+               lr, out, fill):  # pragma: no cover - numba
+    """Interpolated delta reflectance: its mean over the bins, whether any node is split,
+    and (``fill``) the per-bin values written into ``out``."""
+    if fill:
+        for q in range(out.shape[0]):
+            out[q] = 0.0
+    i, wth = _bracket(theta_rad, th0, nth, theta)
+    j, wr = _bracket(log_ratio, r0, nr, lr)
+    mean = 0.0
+    hit = False
+    for a in range(2):
+        w_a = wth if a == 1 else 1.0 - wth
+        for b in range(2):
+            w = w_a * (wr if b == 1 else 1.0 - wr)
+            if w == 0.0:
+                continue
+            m = m0 + (i + a) * nr + (j + b)
+            if node_delta[m] == 0:
+                continue
+            hit = True
+            mean += w * spec_mean[m]
+            if fill:
+                for q in range(out.shape[0]):
+                    out[q] += w * spec[m, q]
+    return mean, hit
+
+
+@njit(cache=True)
+def _lobe_mean(tab_phi, tab_node0, node_diffuse, theta_rad, log_ratio, sym, t0, ntab, th0, nth,
+               r0, nr, wix, wiy, theta, lr):  # pragma: no cover - numba
+    """Interpolated mean-over-bins hemispherical integral of the stored grids."""
+    ta, wa, tb, wb = _tables(tab_phi, t0, ntab, sym, wix, wiy)
+    i, wth = _bracket(theta_rad, th0, nth, theta)
+    j, wr = _bracket(log_ratio, r0, nr, lr)
+    total = 0.0
+    for p in range(2):
+        t = ta if p == 0 else tb
+        wt = wa if p == 0 else wb
+        if wt == 0.0:
+            continue
+        for a in range(2):
+            w_a = wth if a == 1 else 1.0 - wth
+            if w_a == 0.0:
+                continue
+            for b in range(2):
+                w = wt * w_a * (wr if b == 1 else 1.0 - wr)
+                if w != 0.0:
+                    total += w * node_diffuse[tab_node0[t] + (i + a) * nr + (j + b)]
+    return total
+
+
+@njit(cache=True)
+def _nearest(tab_phi, tab_cos, tab_sin, tab_node0, theta_rad, sin_theta, log_ratio, sym, t0,
+             ntab, th0, nth, r0, nr, wix, wiy, theta, lr):  # pragma: no cover - numba
+    """Grid node used for sampling (nearest in azimuth, theta and log ratio) and the shift
+    (wi_perp - wi_node_perp) from a direction to its lookup point in that node."""
+    ta, wa, tb, wb = _tables(tab_phi, t0, ntab, sym, wix, wiy)
+    t = ta if wa >= wb else tb
+    i, wth = _bracket(theta_rad, th0, nth, theta)
+    j, wr = _bracket(log_ratio, r0, nr, lr)
+    if wth > 0.5:
+        i += 1
+    if wr > 0.5:
+        j += 1
+    sk = sin_theta[th0 + i]
+    return tab_node0[t] + i * nr + j, wix - sk * tab_cos[t], wiy - sk * tab_sin[t]
+
+
+@njit(cache=True)
+def _grid_density(pmf, cell0, res, ex, ey):  # pragma: no cover - numba
+    """Density (per unit u v area) of a node's cell distribution at (ex, ey)."""
+    h = 2.0 / res
+    ix = math.floor((ex + 1.0) / h)
+    iy = math.floor((ey + 1.0) / h)
+    if ix < 0 or iy < 0 or ix >= res or iy >= res:
+        return 0.0
+    return pmf[cell0 + iy * res + ix] / (h * h)
+
+
+@njit(cache=True)
+def _pick(cdf, off, n, r):  # pragma: no cover - numba
+    """First k with cdf[off+k] > r (binary search) and the offset of r inside that bin."""
+    lo = 0
+    hi = n - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cdf[off + mid] > r:
+            hi = mid
+        else:
+            lo = mid + 1
+    c0 = cdf[off + lo - 1] if lo > 0 else 0.0
+    width = cdf[off + lo] - c0
+    frac = (r - c0) / width if width > 0.0 else 0.5
+    return lo, min(max(frac, 0.0), 1.0)
+
+
+@njit(cache=True)
+def _theta(cos_theta):  # pragma: no cover - numba
+    return math.acos(min(1.0, max(-1.0, cos_theta)))
+
+
+@njit(cache=True)
+def _log_ratio(ratio):  # pragma: no cover - numba
+    if not ratio > RATIO_FLOOR:  # also NaN
+        return math.log(RATIO_FLOOR)
+    return math.log(ratio)
+
+
+@njit(cache=True)
+def dif_eval(stack, d, wix, wiy, wiz, wox, woy, woz, ratio, out):  # pragma: no cover - numba
+    """BRDF of diffractive material ``d`` per scene bin, the delta part excluded where split.
+
+    Parameters
+    ----------
+    stack : DiffractiveStack
+    d : int
+        Material index in the stack.
+    wix, wiy, wiz : float
+        Unit vector toward the (virtual) source centre, local frame (x = map x, z = normal).
+    wox, woy, woz : float
+        Unit vector toward the viewer, local frame.
+    ratio : float
+        :math:`\\rho/s` of the (virtual) source seen from the vertex.
+    out : (n_lambda,) float64 ndarray
+        Receives f in 1/sr (0 below either horizon).
+    """
+    for q in range(out.shape[0]):
+        out[q] = 0.0
+    if wiz <= 0.0 or woz <= 0.0:
+        return
+    sym = stack.mat_symmetry[d]
+    t0 = stack.mat_tab0[d]
+    c, s, sx, sy = _frame(sym, stack.tab_cos[t0], stack.tab_sin[t0], wix, wiy)
+    _eval_core(stack.brdf, stack.node_cell0, stack.tab_node0, stack.tab_phi, stack.tab_cos,
+               stack.tab_sin, stack.theta_rad, stack.sin_theta, stack.log_ratio, sym, t0,
+               stack.mat_ntab[d], stack.mat_th0[d], stack.mat_nth[d], stack.mat_r0[d],
+               stack.mat_nr[d], stack.mat_res[d], sx * (c * wix - s * wiy),
+               sy * (s * wix + c * wiy), _theta(wiz), _log_ratio(ratio),
+               sx * (c * wox - s * woy), sy * (s * wox + c * woy), out)
+
+
+@njit(cache=True)
+def dif_specular(stack, d, cos_theta_i, ratio, out):  # pragma: no cover - numba
+    """Reflectance of the coherent (mirror-delta) part per bin.
+
+    Parameters
+    ----------
+    stack : DiffractiveStack
+    d : int
+        Material index.
+    cos_theta_i : float
+        Cosine of the incidence angle.
+    ratio : float
+        :math:`\\rho/s` of the source.
+    out : (n_lambda,) float64 ndarray
+        Receives the delta reflectance (dimensionless), the split nodes' ``albedo_specular``
+        weighted by their interpolation weights; 0 where no node is split.
+
+    Returns
+    -------
+    bool
+        False (and ``out`` = 0) where the table resolves the peak at this incidence and ratio
+        (the peak is then inside :func:`dif_eval`), and always in geometric mode.
+    """
+    if cos_theta_i <= 0.0:
+        for q in range(out.shape[0]):
+            out[q] = 0.0
+        return False
+    _, hit = _spec_core(stack.theta_rad, stack.log_ratio, stack.node_delta, stack.spec,
+                        stack.spec_mean, stack.mat_th0[d], stack.mat_nth[d], stack.mat_r0[d],
+                        stack.mat_nr[d], stack.mat_node0[d], _theta(cos_theta_i),
+                        _log_ratio(ratio), out, True)
+    return hit
+
+
+@njit(cache=True)
+def dif_sample(stack, d, wix, wiy, wiz, ratio, r1, r2, r3, weight_out):  # pragma: no cover
+    """Sample an outgoing direction of material ``d`` for light arriving from ``wi``.
+
+    Parameters
+    ----------
+    stack : DiffractiveStack
+    d : int
+        Material index.
+    wix, wiy, wiz : float
+        Unit vector toward the source centre, local frame.
+    ratio : float
+        :math:`\\rho/s` of the source.
+    r1, r2, r3 : float
+        Independent uniform numbers in [0, 1).
+    weight_out : (n_lambda,) float64 ndarray
+        Receives :math:`f\\cos\\theta_o/\\text{pdf}` per bin, or :math:`R_\\delta/P_\\delta` for
+        the delta; 0 when nothing is sampled.
+
+    Returns
+    -------
+    wox, woy, woz : float
+        The sampled direction (local frame); ``woz <= 0`` when nothing is sampled (below the
+        horizon, or a material that reflects nothing).
+    is_delta : bool
+        True for the mirror delta (the coherent part; wo is the mirror of wi).
+    """
+    nl = weight_out.shape[0]
+    for q in range(nl):
+        weight_out[q] = 0.0
+    if wiz <= 0.0:
+        return 0.0, 0.0, -1.0, False
+    sym = stack.mat_symmetry[d]
+    t0 = stack.mat_tab0[d]
+    ntab = stack.mat_ntab[d]
+    th0 = stack.mat_th0[d]
+    nth = stack.mat_nth[d]
+    r0 = stack.mat_r0[d]
+    nr = stack.mat_nr[d]
+    res = stack.mat_res[d]
+    c, s, sx, sy = _frame(sym, stack.tab_cos[t0], stack.tab_sin[t0], wix, wiy)
+    ix_ = sx * (c * wix - s * wiy)
+    iy_ = sy * (s * wix + c * wiy)
+    theta = _theta(wiz)
+    lr = _log_ratio(ratio)
+    # the delta, with probability mean(R_delta) / (mean(R_delta) + mean(lobe integral))
+    r_mean, hit = _spec_core(stack.theta_rad, stack.log_ratio, stack.node_delta, stack.spec,
+                             stack.spec_mean, th0, nth, r0, nr, stack.mat_node0[d], theta, lr,
+                             weight_out, False)
+    p_spec = 0.0
+    if hit and r_mean > 0.0:
+        lobe = _lobe_mean(stack.tab_phi, stack.tab_node0, stack.node_diffuse, stack.theta_rad,
+                          stack.log_ratio, sym, t0, ntab, th0, nth, r0, nr, ix_, iy_, theta, lr)
+        p_spec = r_mean / (r_mean + lobe)
+    if p_spec > 0.0 and r3 < p_spec:
+        _spec_core(stack.theta_rad, stack.log_ratio, stack.node_delta, stack.spec,
+                   stack.spec_mean, th0, nth, r0, nr, stack.mat_node0[d], theta, lr,
+                   weight_out, True)
+        for q in range(nl):
+            weight_out[q] /= p_spec
+        return -wix, -wiy, wiz, True
+    if p_spec >= 1.0:
+        return 0.0, 0.0, -1.0, False
+    r3 = (r3 - p_spec) / (1.0 - p_spec)
+    node, shx, shy = _nearest(stack.tab_phi, stack.tab_cos, stack.tab_sin, stack.tab_node0,
+                              stack.theta_rad, stack.sin_theta, stack.log_ratio, sym, t0, ntab,
+                              th0, nth, r0, nr, ix_, iy_, theta, lr)
+    cell0 = stack.node_cell0[node]
+    if r3 < DEFENSIVE_FRACTION:  # cosine-weighted: uniform on the (u, v) disk
+        rad = math.sqrt(r1)
+        ang = 2.0 * math.pi * r2
+        ex = rad * math.cos(ang)
+        ey = rad * math.sin(ang)
+    else:  # the node's cells: row from the marginal, column from the conditional
+        h = 2.0 / res
+        iv, fv = _pick(stack.cdf_v, stack.node_row0[node], res, r1)
+        iu, fu = _pick(stack.cdf_u, cell0 + iv * res, res, r2)
+        ex = -1.0 + (iu + fu) * h - shx
+        ey = -1.0 + (iv + fv) * h - shy
+    r2e = ex * ex + ey * ey
+    if r2e >= 1.0:
+        return 0.0, 0.0, -1.0, False
+    ez = math.sqrt(1.0 - r2e)
+    pdf = (1.0 - p_spec) * ((1.0 - DEFENSIVE_FRACTION)
+                            * _grid_density(stack.pmf, cell0, res, ex + shx, ey + shy)
+                            + DEFENSIVE_FRACTION / math.pi)
+    _eval_core(stack.brdf, stack.node_cell0, stack.tab_node0, stack.tab_phi, stack.tab_cos,
+               stack.tab_sin, stack.theta_rad, stack.sin_theta, stack.log_ratio, sym, t0, ntab,
+               th0, nth, r0, nr, res, ix_, iy_, theta, lr, ex, ey, weight_out)
+    for q in range(nl):
+        weight_out[q] /= pdf
+    # back to the local frame: x = c (sx x') + s (sy y'), y = -s (sx x') + c (sy y')
+    xs = sx * ex
+    ys = sy * ey
+    return c * xs + s * ys, -s * xs + c * ys, ez, False
+
+
+@njit(cache=True)
+def dif_pdf(stack, d, wix, wiy, wiz, wox, woy, woz, ratio):  # pragma: no cover - numba
+    """Solid-angle pdf with which :func:`dif_sample` draws the non-delta direction ``wo``.
+
+    Includes the probability of not choosing the delta; 0 below either horizon. For
+    multiple importance sampling against light sampling.
+
+    Returns
+    -------
+    float
+        pdf in 1/sr.
+    """
+    if wiz <= 0.0 or woz <= 0.0:
+        return 0.0
+    sym = stack.mat_symmetry[d]
+    t0 = stack.mat_tab0[d]
+    ntab = stack.mat_ntab[d]
+    th0 = stack.mat_th0[d]
+    nth = stack.mat_nth[d]
+    r0 = stack.mat_r0[d]
+    nr = stack.mat_nr[d]
+    c, s, sx, sy = _frame(sym, stack.tab_cos[t0], stack.tab_sin[t0], wix, wiy)
+    ix_ = sx * (c * wix - s * wiy)
+    iy_ = sy * (s * wix + c * wiy)
+    theta = _theta(wiz)
+    lr = _log_ratio(ratio)
+    r_mean, hit = _spec_core(stack.theta_rad, stack.log_ratio, stack.node_delta, stack.spec,
+                             stack.spec_mean, th0, nth, r0, nr, stack.mat_node0[d], theta, lr,
+                             stack.spec_mean, False)  # (out unused: not filled)
+    p_spec = 0.0
+    if hit and r_mean > 0.0:
+        lobe = _lobe_mean(stack.tab_phi, stack.tab_node0, stack.node_diffuse, stack.theta_rad,
+                          stack.log_ratio, sym, t0, ntab, th0, nth, r0, nr, ix_, iy_, theta, lr)
+        p_spec = r_mean / (r_mean + lobe)
+    node, shx, shy = _nearest(stack.tab_phi, stack.tab_cos, stack.tab_sin, stack.tab_node0,
+                              stack.theta_rad, stack.sin_theta, stack.log_ratio, sym, t0, ntab,
+                              th0, nth, r0, nr, ix_, iy_, theta, lr)
+    ex = sx * (c * wox - s * woy)
+    ey = sy * (s * wox + c * woy)
+    grid = _grid_density(stack.pmf, stack.node_cell0[node], stack.mat_res[d], ex + shx,
+                         ey + shy)
+    return (1.0 - p_spec) * ((1.0 - DEFENSIVE_FRACTION) * grid
+                             + DEFENSIVE_FRACTION / math.pi) * woz

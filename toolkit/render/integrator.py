@@ -1,0 +1,541 @@
+"""Light tracing that carries the coherence state of each path (the numba kernels).
+
+Paths start on the natural sources, because the coherence of light is only known from the
+source side (Steinberg & Yan 2021, Sec. 8.4). Each path carries, per wavelength bin, the
+flux it stands for and its **coherence state**: the centre and radius of the (primary or
+secondary) source it last came from. A diffractive surface needs only the angular radius
+:math:`\\rho/s` of that source and the direction to its centre (physics.md 9.5), which the
+state gives at every vertex:
+
+* smooth conductors and dielectrics keep the state; the source centre is carried as a virtual
+  image (it is reflected or refracted with the path, at the distance already travelled), so
+  that :math:`s` is the unfolded distance;
+* a diffuse surface, or a scattering event in a medium, is a new source: the state is reset to
+  the object's centre and its characteristic radius (bounding sphere unless the scene says);
+* a diffractive surface scatters according to the state that reaches it and passes the state
+  on (the scattered beam keeps the source's size and the distance travelled).
+
+Every non-specular surface vertex is connected to the pinhole camera (light tracing with
+camera connections). Light that reaches the camera only through smooth surfaces (the
+emitters seen directly or in mirrors and glass, and the coherent specular part of diffractive
+surfaces whose peak is narrower than their table) is gathered by a second, camera-side
+kernel, :func:`camera_pass`; the two estimators count disjoint sets of paths.
+
+Array conventions: lengths in metres, flux per wavelength bin in relative units (see
+:mod:`scatterkit.render.film`), films are ``(slot, row, column, wavelength)`` float32.
+"""
+
+# numba has no Generator objects in nopython mode: its per-thread legacy np.random, seeded
+# per slot, is what makes the paths reproducible.
+# ruff: noqa: NPY002
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from .diffractive import dif_eval, dif_sample, dif_specular
+from .geometry import hit_normals, intersect, object_index, occluded
+
+__all__ = [
+    "CONDUCTOR",
+    "DIELECTRIC",
+    "DIFFRACTIVE",
+    "DIFFUSE",
+    "EMITTER",
+    "PERFECT_MIRROR",
+    "SceneArrays",
+    "camera_pass",
+    "trace_light",
+]
+
+DIFFUSE, CONDUCTOR, DIELECTRIC, DIFFRACTIVE, EMITTER, PERFECT_MIRROR = 0, 1, 2, 3, 4, 5
+
+
+class SceneArrays(NamedTuple):
+    """Everything but the geometry and the diffractive tables, as numba-ready arrays.
+
+    ``n_obj`` objects (scene objects first, then one sphere per source), ``n_mat`` materials,
+    ``n_med`` media, ``n_src`` sources, ``nl`` wavelength bins.
+    """
+
+    obj_mat: np.ndarray       # (n_obj,) int32 material index
+    obj_center: np.ndarray    # (n_obj, 3) float64, m: centre of the secondary source
+    obj_radius: np.ndarray    # (n_obj,) float64, m: radius of the secondary source
+    obj_tangent: np.ndarray   # (n_obj, 3) float64: map x axis for diffractive materials
+    mat_type: np.ndarray      # (n_mat,) int32, one of DIFFUSE ... PERFECT_MIRROR
+    mat_albedo: np.ndarray    # (n_mat, nl) float64, diffuse reflectance
+    mat_eta: np.ndarray       # (n_mat, nl) float64, conductor n
+    mat_kappa: np.ndarray     # (n_mat, nl) float64, conductor kappa
+    mat_ior: np.ndarray       # (n_mat,) float64, dielectric index (inside / outside)
+    mat_medium: np.ndarray    # (n_mat,) int32, medium inside a dielectric or -1
+    mat_dif: np.ndarray       # (n_mat,) int32, index in the diffractive stack or -1
+    mat_geometric: np.ndarray  # (n_mat,) int32, 1: classical (ray) incidence for the lookup
+    mat_source: np.ndarray    # (n_mat,) int32, source index of an emitter material or -1
+    med_sigma_s: np.ndarray   # (n_med, nl) float64, 1/m
+    med_sigma_t: np.ndarray   # (n_med, nl) float64, 1/m
+    src_pos: np.ndarray       # (n_src, 3) float64, m
+    src_radius: np.ndarray    # (n_src,) float64, m
+    src_flux: np.ndarray      # (n_src, nl) float64: 4 pi^2 R^2 L per bin (relative units)
+    src_radiance: np.ndarray  # (n_src, nl) float64: L per bin (relative units)
+    src_cdf: np.ndarray       # (n_src,) float64, cumulative choice probability
+    cam: np.ndarray           # (14,) float64: position, forward, right, up, tan(w/2), tan(h/2)
+    eps: float                # ray offset, m
+
+
+# ---------------------------------------------------------------------------------------------
+# small vector helpers (scalars only, so numba keeps them in registers)
+@njit(cache=True, error_model="numpy", inline="always")
+def _dot(ax, ay, az, bx, by, bz):
+    return ax * bx + ay * by + az * bz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _norm(x, y, z):
+    n = math.sqrt(x * x + y * y + z * z)
+    if n == 0.0:
+        return 0.0, 0.0, 1.0
+    return x / n, y / n, z / n
+
+
+@njit(cache=True, error_model="numpy")
+def _frame(nx, ny, nz, tx, ty, tz):
+    """Orthonormal (t, b, n) with t the projection of the tangent hint on the plane."""
+    d = _dot(tx, ty, tz, nx, ny, nz)
+    ux, uy, uz = tx - d * nx, ty - d * ny, tz - d * nz
+    if ux * ux + uy * uy + uz * uz < 1e-12:
+        if abs(nx) < 0.9:
+            ux, uy, uz = 0.0, nz, -ny  # n x (1, 0, 0)
+        else:
+            ux, uy, uz = -nz, 0.0, nx
+    ux, uy, uz = _norm(ux, uy, uz)
+    bx = ny * uz - nz * uy
+    by = nz * ux - nx * uz
+    bz = nx * uy - ny * ux
+    return ux, uy, uz, bx, by, bz
+
+
+@njit(cache=True, error_model="numpy")
+def _cosine_dir(nx, ny, nz, r1, r2):
+    """Cosine-weighted direction about the unit normal n (pdf cos/pi)."""
+    ux, uy, uz, bx, by, bz = _frame(nx, ny, nz, 1.0, 0.0, 0.0)
+    r = math.sqrt(r1)
+    phi = 2.0 * math.pi * r2
+    lx = r * math.cos(phi)
+    ly = r * math.sin(phi)
+    lz = math.sqrt(max(0.0, 1.0 - r1))
+    return (lx * ux + ly * bx + lz * nx, lx * uy + ly * by + lz * ny,
+            lx * uz + ly * bz + lz * nz)
+
+
+@njit(cache=True, error_model="numpy")
+def _uniform_sphere(r1, r2):
+    z = 1.0 - 2.0 * r1
+    r = math.sqrt(max(0.0, 1.0 - z * z))
+    phi = 2.0 * math.pi * r2
+    return r * math.cos(phi), r * math.sin(phi), z
+
+
+@njit(cache=True, error_model="numpy")
+def _rayleigh_dir(dx, dy, dz, r1, r2):
+    """Sample the Rayleigh phase function 3/(16 pi) (1 + cos^2) about the direction d."""
+    a = 4.0 * r1 - 2.0
+    s = math.sqrt(a * a + 1.0)
+    p = a + s
+    q = a - s
+    mu = math.copysign(abs(p) ** (1.0 / 3.0), p) + math.copysign(abs(q) ** (1.0 / 3.0), q)
+    mu = min(1.0, max(-1.0, mu))
+    ux, uy, uz, bx, by, bz = _frame(dx, dy, dz, 1.0, 0.0, 0.0)
+    st = math.sqrt(max(0.0, 1.0 - mu * mu))
+    phi = 2.0 * math.pi * r2
+    lx, ly = st * math.cos(phi), st * math.sin(phi)
+    return (lx * ux + ly * bx + mu * dx, lx * uy + ly * by + mu * dy,
+            lx * uz + ly * bz + mu * dz)
+
+
+@njit(cache=True, error_model="numpy")
+def _reflect(dx, dy, dz, nx, ny, nz):
+    c = 2.0 * _dot(dx, dy, dz, nx, ny, nz)
+    return dx - c * nx, dy - c * ny, dz - c * nz
+
+
+@njit(cache=True, error_model="numpy")
+def _refract(dx, dy, dz, nx, ny, nz, eta):
+    """Refract d through a surface with normal n facing the incoming side (dot(d, n) < 0).
+
+    ``eta`` is n_incident / n_transmitted. Returns ok=False on total internal reflection.
+    """
+    cos_i = -_dot(dx, dy, dz, nx, ny, nz)
+    sin2_t = eta * eta * max(0.0, 1.0 - cos_i * cos_i)
+    if sin2_t >= 1.0:
+        return False, 0.0, 0.0, 0.0
+    cos_t = math.sqrt(1.0 - sin2_t)
+    k = eta * cos_i - cos_t
+    return True, eta * dx + k * nx, eta * dy + k * ny, eta * dz + k * nz
+
+
+@njit(cache=True, error_model="numpy")
+def _fresnel_dielectric(cos_i, eta):
+    """Unpolarised reflectance; eta = n_incident / n_transmitted, cos_i > 0."""
+    sin2_t = eta * eta * max(0.0, 1.0 - cos_i * cos_i)
+    if sin2_t >= 1.0:
+        return 1.0
+    cos_t = math.sqrt(1.0 - sin2_t)
+    rs = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    rp = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+@njit(cache=True, error_model="numpy")
+def _fresnel_conductor(cos_i, eta, kappa):
+    """Unpolarised reflectance of a conductor of index eta + i kappa seen from vacuum."""
+    n = complex(eta, kappa)
+    sin2 = 1.0 - cos_i * cos_i
+    cos_t = np.sqrt(1.0 - sin2 / (n * n))
+    rs = (cos_i - n * cos_t) / (cos_i + n * cos_t)
+    rp = (n * cos_i - cos_t) / (n * cos_i + cos_t)
+    return 0.5 * (abs(rs) ** 2 + abs(rp) ** 2)
+
+
+@njit(cache=True, error_model="numpy")
+def _move_centre(cvx, cvy, cvz, px, py, pz, ox, oy, oz):
+    """Virtual source centre after a vertex at p that sends the centre ray along o.
+
+    The distance already travelled, |p - cv|, is kept.
+    """
+    s = math.sqrt((px - cvx) ** 2 + (py - cvy) ** 2 + (pz - cvz) ** 2)
+    return px - s * ox, py - s * oy, pz - s * oz
+
+
+@njit(cache=True, error_model="numpy")
+def _camera_project(cam, width, height, px, py, pz):
+    """Pixel (column, row) seen along the camera ray toward p, and the pixel weight.
+
+    Returns (-1, -1, 0, dist) when p is behind the camera or outside the image. The weight is
+    1 / (A_pixel cos^3 theta_cam) with A_pixel the pixel's area on the image plane at unit
+    distance, so that flux x weight / dist^2 is the radiance averaged over the pixel.
+    """
+    vx, vy, vz = px - cam[0], py - cam[1], pz - cam[2]
+    dist = math.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, vz = vx / dist, vy / dist, vz / dist
+    cos_c = _dot(vx, vy, vz, cam[3], cam[4], cam[5])
+    if cos_c <= 1e-9:
+        return -1, -1, 0.0, dist
+    xi = _dot(vx, vy, vz, cam[6], cam[7], cam[8]) / cos_c
+    yi = _dot(vx, vy, vz, cam[9], cam[10], cam[11]) / cos_c
+    fx = (xi / cam[12] + 1.0) * 0.5 * width
+    fy = (1.0 - yi / cam[13]) * 0.5 * height
+    if fx < 0.0 or fy < 0.0 or fx >= width or fy >= height:
+        return -1, -1, 0.0, dist
+    a_pix = 4.0 * cam[12] * cam[13] / (width * height)
+    return int(fx), int(fy), 1.0 / (a_pix * cos_c * cos_c * cos_c), dist
+
+
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f, cos_o, wx, wy, wz,
+             dist, ix, iy, w):
+    """Add beta f cos_o w / dist^2 to pixel (iy, ix) if the segment to the camera is free."""
+    e = a.eps
+    if occluded(g, px + e * ngx, py + e * ngy, pz + e * ngz, wx, wy, wz, 0.0, dist - 2.0 * e):
+        return
+    k = cos_o * w / (dist * dist)
+    for j in range(beta.shape[0]):
+        film[iy, ix, j] += beta[j] * f[j] * k
+
+
+@njit(cache=True, error_model="numpy")
+def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
+    nl = beta.shape[0]
+    # -- choose a source by flux, a point on its sphere and a cosine-weighted direction
+    r = np.random.random()
+    k = 0
+    while k < a.src_cdf.shape[0] - 1 and r > a.src_cdf[k]:
+        k += 1
+    pk = a.src_cdf[k] - (a.src_cdf[k - 1] if k > 0 else 0.0)
+    for j in range(nl):
+        beta[j] = a.src_flux[k, j] / pk
+    beta0 = 0.0
+    for j in range(nl):
+        beta0 = max(beta0, beta[j])
+    nx, ny, nz = _uniform_sphere(np.random.random(), np.random.random())
+    cx, cy, cz = a.src_pos[k, 0], a.src_pos[k, 1], a.src_pos[k, 2]
+    rad = a.src_radius[k]
+    ox = cx + (rad + a.eps) * nx
+    oy = cy + (rad + a.eps) * ny
+    oz = cz + (rad + a.eps) * nz
+    dx, dy, dz = _cosine_dir(nx, ny, nz, np.random.random(), np.random.random())
+    # coherence state: virtual centre and radius of the source
+    cvx, cvy, cvz, rho = cx, cy, cz, rad
+    med = -1
+    med_obj = -1
+    for depth in range(max_depth):
+        t, kind, prim, b1, b2 = intersect(g, ox, oy, oz, dx, dy, dz, 0.0, np.inf)
+        if med >= 0:
+            sbar = 0.0
+            for j in range(nl):
+                sbar += a.med_sigma_t[med, j]
+            sbar /= nl
+            ts = -math.log(1.0 - np.random.random()) / sbar if sbar > 0.0 else np.inf
+            if ts < t:
+                # scattering event: the medium becomes the source (the state is reset)
+                for j in range(nl):
+                    beta[j] *= (a.med_sigma_s[med, j] / sbar
+                                * math.exp(-(a.med_sigma_t[med, j] - sbar) * ts))
+                ox, oy, oz = ox + ts * dx, oy + ts * dy, oz + ts * dz
+                cvx, cvy, cvz = (a.obj_center[med_obj, 0], a.obj_center[med_obj, 1],
+                                 a.obj_center[med_obj, 2])
+                rho = a.obj_radius[med_obj]
+                dx, dy, dz = _rayleigh_dir(dx, dy, dz, np.random.random(), np.random.random())
+                continue
+            if kind >= 0:
+                for j in range(nl):
+                    beta[j] *= math.exp(-(a.med_sigma_t[med, j] - sbar) * t)
+        if kind < 0:
+            return
+        px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+        obj = object_index(g, kind, prim)
+        mat = a.obj_mat[obj]
+        mt = a.mat_type[mat]
+        if mt == EMITTER:
+            return
+        nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
+        # orient both normals toward the side the light comes from
+        front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
+        if not front:
+            ngx, ngy, ngz = -ngx, -ngy, -ngz
+        if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
+            nsx, nsy, nsz = -nsx, -nsy, -nsz
+        cix, ciy, ciz = _norm(px - cvx, py - cvy, pz - cvz)  # centre ray direction at p
+        if mt == DIFFUSE:
+            ix, iy, w, dist = _camera_project(a.cam, width, height, px, py, pz)
+            if ix >= 0:
+                wx, wy, wz = (a.cam[0] - px) / dist, (a.cam[1] - py) / dist, (a.cam[2] - pz) / dist
+                cos_o = _dot(wx, wy, wz, ngx, ngy, ngz)
+                if cos_o > 0.0:
+                    for j in range(nl):
+                        f[j] = a.mat_albedo[mat, j] / math.pi
+                    _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f,
+                             cos_o, wx, wy, wz, dist, ix, iy, w)
+            for j in range(nl):
+                beta[j] *= a.mat_albedo[mat, j]
+            cvx, cvy, cvz = a.obj_center[obj, 0], a.obj_center[obj, 1], a.obj_center[obj, 2]
+            rho = a.obj_radius[obj]
+            dx, dy, dz = _cosine_dir(ngx, ngy, ngz, np.random.random(), np.random.random())
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+        elif mt == CONDUCTOR or mt == PERFECT_MIRROR:
+            cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
+            if mt == CONDUCTOR:
+                for j in range(nl):
+                    beta[j] *= _fresnel_conductor(cos_i, a.mat_eta[mat, j], a.mat_kappa[mat, j])
+            rcx, rcy, rcz = _reflect(cix, ciy, ciz, nsx, nsy, nsz)
+            cvx, cvy, cvz = _move_centre(cvx, cvy, cvz, px, py, pz, rcx, rcy, rcz)
+            dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+        elif mt == DIELECTRIC:
+            n_in = a.mat_ior[mat]
+            eta = 1.0 / n_in if front else n_in
+            cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
+            fr = _fresnel_dielectric(cos_i, eta)
+            if np.random.random() < fr:
+                rcx, rcy, rcz = _reflect(cix, ciy, ciz, nsx, nsy, nsz)
+                dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+                ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+            else:
+                ok, tx, ty, tz = _refract(dx, dy, dz, nsx, nsy, nsz, eta)
+                if not ok:
+                    return
+                okc, rcx, rcy, rcz = _refract(cix, ciy, ciz, nsx, nsy, nsz, eta)
+                if not okc:
+                    rcx, rcy, rcz = tx, ty, tz
+                dx, dy, dz = tx, ty, tz
+                ox, oy, oz = px - a.eps * ngx, py - a.eps * ngy, pz - a.eps * ngz
+                if front:
+                    med = a.mat_medium[mat]
+                    med_obj = obj if med >= 0 else -1
+                else:
+                    med = -1
+                    med_obj = -1
+            cvx, cvy, cvz = _move_centre(cvx, cvy, cvz, px, py, pz, rcx, rcy, rcz)
+        elif mt == DIFFRACTIVE:
+            dmat = a.mat_dif[mat]
+            tx, ty, tz, bx, by, bz = _frame(nsx, nsy, nsz, a.obj_tangent[obj, 0],
+                                            a.obj_tangent[obj, 1], a.obj_tangent[obj, 2])
+            if a.mat_geometric[mat] == 1:
+                wix, wiy, wiz = -dx, -dy, -dz
+            else:
+                wix, wiy, wiz = -cix, -ciy, -ciz
+                if _dot(wix, wiy, wiz, nsx, nsy, nsz) <= 1e-6:
+                    wix, wiy, wiz = -dx, -dy, -dz
+            lix = _dot(wix, wiy, wiz, tx, ty, tz)
+            liy = _dot(wix, wiy, wiz, bx, by, bz)
+            liz = _dot(wix, wiy, wiz, nsx, nsy, nsz)
+            s = math.sqrt((px - cvx) ** 2 + (py - cvy) ** 2 + (pz - cvz) ** 2)
+            ratio = rho / max(s, rho * 1.0000001)
+            ix, iy, w, dist = _camera_project(a.cam, width, height, px, py, pz)
+            if ix >= 0:
+                wx, wy, wz = (a.cam[0] - px) / dist, (a.cam[1] - py) / dist, (a.cam[2] - pz) / dist
+                cos_o = _dot(wx, wy, wz, nsx, nsy, nsz)
+                if cos_o > 0.0 and _dot(wx, wy, wz, ngx, ngy, ngz) > 0.0:
+                    lox = _dot(wx, wy, wz, tx, ty, tz)
+                    loy = _dot(wx, wy, wz, bx, by, bz)
+                    dif_eval(dstack, dmat, lix, liy, liz, lox, loy, cos_o, ratio, f)
+                    _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f,
+                             cos_o, wx, wy, wz, dist, ix, iy, w)
+            lox, loy, loz, is_delta = dif_sample(dstack, dmat, lix, liy, liz, ratio,
+                                                 np.random.random(), np.random.random(),
+                                                 np.random.random(), tmp)
+            if loz <= 0.0:
+                return
+            for j in range(nl):
+                beta[j] *= tmp[j]
+            dx = lox * tx + loy * bx + loz * nsx
+            dy = lox * ty + loy * by + loz * nsy
+            dz = lox * tz + loy * bz + loz * nsz
+            if _dot(dx, dy, dz, ngx, ngy, ngz) <= 0.0:
+                return
+            if is_delta:
+                rcx, rcy, rcz = _reflect(cix, ciy, ciz, nsx, nsy, nsz)
+                cvx, cvy, cvz = _move_centre(cvx, cvy, cvz, px, py, pz, rcx, rcy, rcz)
+            else:
+                cvx, cvy, cvz = _move_centre(cvx, cvy, cvz, px, py, pz, dx, dy, dz)
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+        else:
+            return
+        # Russian roulette on the throughput relative to the emitted flux
+        if depth >= 2:
+            bmax = 0.0
+            for j in range(nl):
+                bmax = max(bmax, beta[j])
+            q = min(1.0, bmax / beta0)
+            if q <= 0.0:
+                return
+            if q < 1.0:
+                if np.random.random() >= q:
+                    return
+                for j in range(nl):
+                    beta[j] /= q
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def trace_light(g, dstack, a, films, width, height, max_depth, n_paths, seeds):
+    """Trace ``n_paths`` light paths per slot into ``films`` (slot, row, col, wavelength).
+
+    Slot ``i`` draws its paths from ``np.random.seed(seeds[i])``, so the result is the same
+    whatever the number of threads. The films receive the unnormalised flux estimate: divide
+    by the total number of paths of all slots.
+    """
+    n_slots = films.shape[0]
+    nl = films.shape[3]
+    for slot in prange(n_slots):
+        np.random.seed(seeds[slot])
+        beta = np.empty(nl)
+        f = np.empty(nl)
+        tmp = np.empty(nl)
+        film = films[slot]
+        for _ in range(n_paths):
+            _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp)
+
+
+# ---------------------------------------------------------------------------------------------
+@njit(cache=True, error_model="numpy")
+def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp):
+    """Radiance of the emitters seen along a camera ray through smooth surfaces only."""
+    nl = beta.shape[0]
+    for j in range(nl):
+        beta[j] = 1.0
+        out[j] = 0.0
+    med = -1
+    dif_d = -1          # a diffractive vertex whose delta part the ray followed
+    dif_cos = 0.0
+    dif_len = 0.0       # path length since that vertex
+    for _ in range(max_depth):
+        t, kind, prim, b1, b2 = intersect(g, ox, oy, oz, dx, dy, dz, 0.0, np.inf)
+        if kind < 0:
+            return
+        if med >= 0:
+            for j in range(nl):
+                beta[j] *= math.exp(-a.med_sigma_t[med, j] * t)
+        if dif_d >= 0:
+            dif_len += t
+        px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+        obj = object_index(g, kind, prim)
+        mat = a.obj_mat[obj]
+        mt = a.mat_type[mat]
+        if mt == EMITTER:
+            k = a.mat_source[mat]
+            if dif_d >= 0:
+                ratio = a.src_radius[k] / (dif_len + a.src_radius[k])
+                if not dif_specular(dstack, dif_d, dif_cos, ratio, tmp):
+                    return
+                for j in range(nl):
+                    beta[j] *= tmp[j]
+            for j in range(nl):
+                out[j] = beta[j] * a.src_radiance[k, j]
+            return
+        nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
+        front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
+        if not front:
+            ngx, ngy, ngz = -ngx, -ngy, -ngz
+        if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
+            nsx, nsy, nsz = -nsx, -nsy, -nsz
+        cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
+        if mt == CONDUCTOR or mt == PERFECT_MIRROR:
+            if mt == CONDUCTOR:
+                for j in range(nl):
+                    beta[j] *= _fresnel_conductor(cos_i, a.mat_eta[mat, j], a.mat_kappa[mat, j])
+            dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+        elif mt == DIELECTRIC:
+            n_in = a.mat_ior[mat]
+            eta = 1.0 / n_in if front else n_in
+            fr = _fresnel_dielectric(cos_i, eta)
+            if np.random.random() < fr:
+                dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+                ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+            else:
+                ok, dx, dy, dz = _refract(dx, dy, dz, nsx, nsy, nsz, eta)
+                if not ok:
+                    return
+                ox, oy, oz = px - a.eps * ngx, py - a.eps * ngy, pz - a.eps * ngz
+                med = a.mat_medium[mat] if front else -1
+        elif mt == DIFFRACTIVE and a.mat_geometric[mat] == 0 and dif_d < 0:
+            dif_d = a.mat_dif[mat]
+            dif_cos = cos_i
+            dif_len = 0.0
+            dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+        else:
+            return
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def camera_pass(g, dstack, a, film, width, height, spp, max_depth, seed):
+    """Emitters seen directly or through smooth surfaces: ``spp`` jittered rays per pixel.
+
+    ``film`` (row, col, wavelength) receives the pixel-averaged radiance. Row ``r`` draws
+    from ``np.random.seed(seed + r)``, so the result does not depend on the thread count.
+    """
+    nl = film.shape[2]
+    cam = a.cam
+    for row in prange(height):
+        np.random.seed(seed + row)
+        beta = np.empty(nl)
+        out = np.empty(nl)
+        tmp = np.empty(nl)
+        for col in range(width):
+            for _ in range(spp):
+                fx = (col + np.random.random()) / width
+                fy = (row + np.random.random()) / height
+                xi = (2.0 * fx - 1.0) * cam[12]
+                yi = (1.0 - 2.0 * fy) * cam[13]
+                dx = cam[3] + xi * cam[6] + yi * cam[9]
+                dy = cam[4] + xi * cam[7] + yi * cam[10]
+                dz = cam[5] + xi * cam[8] + yi * cam[11]
+                dx, dy, dz = _norm(dx, dy, dz)
+                _camera_ray(g, dstack, a, cam[0], cam[1], cam[2], dx, dy, dz, max_depth,
+                            beta, out, tmp)
+                for j in range(nl):
+                    film[row, col, j] += out[j] / spp
