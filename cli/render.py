@@ -59,8 +59,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from scatterkit.errors import ScatterkitValueError
     from scatterkit.render import load_scene, render, save_render
 
+    if Path(args.output).suffix.lower() not in (".exr", ".nc"):
+        raise ScatterkitValueError(
+            f"render output must end in .exr or .nc, got {Path(args.output).name!r}")
     scene = load_scene(args.scene)
     if args.check:
         if not args.quiet:

@@ -315,6 +315,8 @@ def render(
                        TextColumn("ETA"), TimeRemainingColumn(), transient=True)
         bar.start()
         task = bar.add_task("render", total=total if total is not None else time_s, rate="")
+    # compile (or load from the cache) before the clock starts, so paths/s is the tracing
+    trace_light(g, d, a, films, w, h, int(st.max_depth), 0, np.zeros(N_SLOTS, np.int64))
     t_start = time.perf_counter()
     batch = 0
     try:

@@ -235,10 +235,12 @@ def _camera_project(cam, width, height, px, py, pz):
 
 # ---------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
-def _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f, cos_o, wx, wy, wz,
-             dist, ix, iy, w):
-    """Add beta f cos_o w / dist^2 to pixel (iy, ix) if the segment to the camera is free."""
-    e = a.eps
+def _connect(g, e, film, px, py, pz, ngx, ngy, ngz, beta, f, cos_o, wx, wy, wz, dist, ix, iy,
+             w):
+    """Add beta f cos_o w / dist^2 to pixel (iy, ix) if the segment to the camera is free.
+
+    ``e`` is the ray offset (m) along the oriented geometric normal ``ng``.
+    """
     if occluded(g, px + e * ngx, py + e * ngy, pz + e * ngz, wx, wy, wz, 0.0, dist - 2.0 * e):
         return
     k = cos_o * w / (dist * dist)
@@ -317,8 +319,8 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
                 if cos_o > 0.0:
                     for j in range(nl):
                         f[j] = a.mat_albedo[mat, j] / math.pi
-                    _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f,
-                             cos_o, wx, wy, wz, dist, ix, iy, w)
+                    _connect(g, a.eps, film, px, py, pz, ngx, ngy, ngz, beta, f, cos_o,
+                             wx, wy, wz, dist, ix, iy, w)
             for j in range(nl):
                 beta[j] *= a.mat_albedo[mat, j]
             cvx, cvy, cvz = a.obj_center[obj, 0], a.obj_center[obj, 1], a.obj_center[obj, 2]
@@ -382,8 +384,8 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
                     lox = _dot(wx, wy, wz, tx, ty, tz)
                     loy = _dot(wx, wy, wz, bx, by, bz)
                     dif_eval(dstack, dmat, lix, liy, liz, lox, loy, cos_o, ratio, f)
-                    _connect(g, a, film, width, height, px, py, pz, ngx, ngy, ngz, beta, f,
-                             cos_o, wx, wy, wz, dist, ix, iy, w)
+                    _connect(g, a.eps, film, px, py, pz, ngx, ngy, ngz, beta, f, cos_o,
+                             wx, wy, wz, dist, ix, iy, w)
             lox, loy, loz, is_delta = dif_sample(dstack, dmat, lix, liy, liz, ratio,
                                                  np.random.random(), np.random.random(),
                                                  np.random.random(), tmp)
