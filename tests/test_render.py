@@ -137,9 +137,9 @@ def test_reproducible_and_thread_independent(tmp_path):
     assert not np.array_equal(a, d)
 
 
-def test_time_limit_stops(tmp_path):
+def test_time_limit_stops(tmp_path, capsys):
     scene = _scene(tmp_path, PLANE_SCENE, w=24, h=16, spp=1, depth=2, albedo=0.5)
-    ds = render(scene, time_s=0.5, progress=False)
+    ds = render(scene, time_s=0.5, progress=True)
     assert ds.attrs["light_paths"] >= 4 * 16384
     assert ds.attrs["trace_time_s"] < 10.0
 

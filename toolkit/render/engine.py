@@ -200,6 +200,23 @@ def prepare(scene: Any) -> Prepared:
         names.append(f"source {s.name}")
     geometry = geo.build_geometry(tri_groups, spheres)
 
+    # -- the medium each source sits in (a lamp inside a milky globe starts in the medium)
+    src_medium = np.full(n_src, -1, np.int32)
+    src_medium_obj = np.full(n_src, -1, np.int32)
+    tris_of = {obj_id: verts for verts, _, obj_id in tri_groups}
+    for i, obj in enumerate(scene.objects):
+        m = mat_names.index(obj.material)
+        if mat_medium[m] < 0:
+            continue
+        for k in range(n_src):
+            if obj.shape == "sphere":
+                inside = float(np.linalg.norm(src_pos[k] - _vec(obj.center))) < float(obj.radius)
+            else:
+                inside = geo.point_inside(tris_of[i], src_pos[k])
+            if inside:
+                src_medium[k] = mat_medium[m]
+                src_medium_obj[k] = i
+
     # -- camera
     cam_spec = scene.camera
     pos = _vec(cam_spec.position)
@@ -221,7 +238,7 @@ def prepare(scene: Any) -> Prepared:
         mat_ior=mat_ior, mat_medium=mat_medium, mat_dif=mat_dif, mat_geometric=mat_geometric,
         mat_source=mat_source, med_sigma_s=med_sigma_s, med_sigma_t=med_sigma_t,
         src_pos=src_pos, src_radius=src_radius, src_flux=src_flux, src_radiance=src_radiance,
-        src_cdf=src_cdf, cam=cam, eps=max(1e-9, 1e-7 * diag),
+        src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj, cam=cam, eps=max(1e-9, 1e-7 * diag),
     )
     return Prepared(scene=scene, geometry=geometry, stack=stack, arrays=arrays,
                     sampling=sampling, width=int(st.width), height=int(st.height),
@@ -285,9 +302,21 @@ def render(
     nl = prep.sampling.size
     g, d, a = prep.geometry, prep.stack, prep.arrays
 
-    cam_film = np.zeros((h, w, nl), np.float64)
-    camera_pass(g, d, a, cam_film, w, h, int(st.camera_spp), int(st.max_depth),
-                _seed(seed, 0) % (1 << 30))
+    # the camera-side pass, in up to 4 independent sub-passes whose spread gives its noise
+    n_sub = min(4, int(st.camera_spp))
+    sub_spp = -(-int(st.camera_spp) // n_sub)
+    cam_subs = np.zeros((n_sub, h, w, nl), np.float64)
+    for i in range(n_sub):
+        camera_pass(g, d, a, cam_subs[i], w, h, sub_spp, int(st.max_depth),
+                    _seed(seed, 0, i) % (1 << 30))
+    cam_film = cam_subs.mean(axis=0)
+    ybar0 = _film.cmf_bins(prep.sampling)[:, 1]
+    if n_sub >= 2:
+        cam_y = cam_subs @ ybar0
+        cam_var = cam_y.var(axis=0, ddof=1) / n_sub
+    else:
+        cam_var = np.zeros((h, w))
+    del cam_subs
 
     per_batch = N_SLOTS * PATHS_PER_SLOT
     total = None if time_s is not None else round((st.spp if spp is None else spp) * w * h)
@@ -359,7 +388,7 @@ def render(
     if n_full >= 2:
         mean = y_sum / n_full
         var = np.maximum(y_sq / n_full - mean * mean, 0.0) * n_full / (n_full - 1)
-        stderr = np.sqrt(var / n_full) * (n_full * per_batch / max(done, 1))
+        stderr = np.sqrt(var / n_full * (n_full * per_batch / max(done, 1)) ** 2 + cam_var)
     else:
         stderr = np.full((h, w), np.nan)
     y = xyz[..., 1]
@@ -373,7 +402,8 @@ def render(
             "XYZ": (("y", "x", "channel"), xyz.astype(np.float32), {"units": "relative"}),
             "sRGB_linear": (("y", "x", "rgb"), rgb.astype(np.float32), {"units": "relative"}),
             "Y_stderr": (("y", "x"), stderr.astype(np.float32),
-                         {"long_name": "standard error of Y from the spread of the batches"}),
+                         {"long_name": "standard error of Y (spread of the light-tracing batches "
+                                       "and of the camera sub-passes)"}),
         },
         coords={"wavelength": ("wavelength", np.asarray(prep.sampling.wavelengths_m),
                                {"units": "m"}),
@@ -383,7 +413,7 @@ def render(
             "seed": seed,
             "light_paths": int(done),
             "light_paths_per_pixel": done / (w * h),
-            "camera_rays_per_pixel": int(st.camera_spp),
+            "camera_rays_per_pixel": n_sub * sub_spp,
             "trace_time_s": t_trace,
             "total_time_s": time.perf_counter() - t0,
             "paths_per_second": done / max(t_trace, 1e-12),

@@ -53,6 +53,10 @@ __all__ = [
 
 DIFFUSE, CONDUCTOR, DIELECTRIC, DIFFRACTIVE, EMITTER, PERFECT_MIRROR = 0, 1, 2, 3, 4, 5
 
+#: Scattering events in media per path (a safety bound; Russian roulette ends paths long before
+#: it for any optical depth a validation scene uses). Surface vertices are bounded by max_depth.
+MAX_MEDIUM_EVENTS = 10_000
+
 
 class SceneArrays(NamedTuple):
     """Everything but the geometry and the diffractive tables, as numba-ready arrays.
@@ -81,6 +85,8 @@ class SceneArrays(NamedTuple):
     src_flux: np.ndarray      # (n_src, nl) float64: 4 pi^2 R^2 L per bin (relative units)
     src_radiance: np.ndarray  # (n_src, nl) float64: L per bin (relative units)
     src_cdf: np.ndarray       # (n_src,) float64, cumulative choice probability
+    src_medium: np.ndarray    # (n_src,) int32, medium the source sits in, or -1
+    src_medium_obj: np.ndarray  # (n_src,) int32, the object holding that medium, or -1
     cam: np.ndarray           # (14,) float64: position, forward, right, up, tan(w/2), tan(h/2)
     eps: float                # ray offset, m
 
@@ -249,6 +255,28 @@ def _connect(g, e, film, px, py, pz, ngx, ngy, ngz, beta, f, cos_o, wx, wy, wz, 
 
 
 @njit(cache=True, error_model="numpy")
+def _survive(beta, beta0, events):
+    """Russian roulette after the second event, on the throughput relative to the emission.
+
+    Returns False when the path ends; otherwise rescales ``beta`` in place (unbiased).
+    """
+    if events < 2:
+        return True
+    bmax = 0.0
+    for j in range(beta.shape[0]):
+        bmax = max(bmax, beta[j])
+    q = min(1.0, bmax / beta0)
+    if q <= 0.0:
+        return False
+    if q < 1.0:
+        if np.random.random() >= q:
+            return False
+        for j in range(beta.shape[0]):
+            beta[j] /= q
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
     nl = beta.shape[0]
     # -- choose a source by flux, a point on its sphere and a cosine-weighted direction
@@ -271,9 +299,11 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
     dx, dy, dz = _cosine_dir(nx, ny, nz, np.random.random(), np.random.random())
     # coherence state: virtual centre and radius of the source
     cvx, cvy, cvz, rho = cx, cy, cz, rad
-    med = -1
-    med_obj = -1
-    for depth in range(max_depth):
+    med = a.src_medium[k]
+    med_obj = a.src_medium_obj[k]
+    depth = 0          # surface vertices so far (max_depth bounds them)
+    n_medium = 0       # scattering events in media (bounded separately, by MAX_MEDIUM_EVENTS)
+    while depth < max_depth:
         t, kind, prim, b1, b2 = intersect(g, ox, oy, oz, dx, dy, dz, 0.0, np.inf)
         if med >= 0:
             sbar = 0.0
@@ -291,6 +321,9 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
                                  a.obj_center[med_obj, 2])
                 rho = a.obj_radius[med_obj]
                 dx, dy, dz = _rayleigh_dir(dx, dy, dz, np.random.random(), np.random.random())
+                n_medium += 1
+                if n_medium > MAX_MEDIUM_EVENTS or not _survive(beta, beta0, n_medium):
+                    return
                 continue
             if kind >= 0:
                 for j in range(nl):
@@ -406,19 +439,9 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
             ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
         else:
             return
-        # Russian roulette on the throughput relative to the emitted flux
-        if depth >= 2:
-            bmax = 0.0
-            for j in range(nl):
-                bmax = max(bmax, beta[j])
-            q = min(1.0, bmax / beta0)
-            if q <= 0.0:
-                return
-            if q < 1.0:
-                if np.random.random() >= q:
-                    return
-                for j in range(nl):
-                    beta[j] /= q
+        depth += 1
+        if not _survive(beta, beta0, depth):
+            return
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
