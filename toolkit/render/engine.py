@@ -238,7 +238,8 @@ def prepare(scene: Any) -> Prepared:
         mat_ior=mat_ior, mat_medium=mat_medium, mat_dif=mat_dif, mat_geometric=mat_geometric,
         mat_source=mat_source, med_sigma_s=med_sigma_s, med_sigma_t=med_sigma_t,
         src_pos=src_pos, src_radius=src_radius, src_flux=src_flux, src_radiance=src_radiance,
-        src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj, cam=cam, eps=max(1e-9, 1e-7 * diag),
+        src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj, cam=cam,
+        eps=max(1e-9, 1e-7 * diag),
     )
     return Prepared(scene=scene, geometry=geometry, stack=stack, arrays=arrays,
                     sampling=sampling, width=int(st.width), height=int(st.height),
