@@ -202,3 +202,77 @@ def test_interreflection_energy_in_a_closed_sphere(tmp_path, albedo):
     mean = float(np.mean(y[wall]))
     tol = 4 * float(np.sqrt(np.sum(se**2))) / wall.sum()
     assert abs(mean - expected) < tol + 2e-3 * expected
+
+
+MIRROR_SCENE = """
+[render]
+width = 40
+height = 30
+spp = 1
+camera_spp = {cspp}
+max_depth = 4
+wavelengths = "400nm:700nm:8"
+seed = 2
+
+[camera]
+position = [0.0, -0.2, 0.1]
+look_at = [0.0, 0.0, 0.0]
+fov_deg = 40
+
+[[source]]
+position = [0.0, 0.2, 0.1]
+radius = "{radius}"
+radiance = 3.0
+
+[material.mirror]
+type = "conductor"
+material = "{metal}"
+
+[[object]]
+shape = "rect"
+center = [0.0, 0.0, 0.0]
+size = [0.3, 0.3]
+material = "mirror"
+"""
+
+
+@pytest.mark.parametrize(("radius", "metal"), [("0.2 mm", "perfect"), ("3 mm", "perfect"),
+                                               ("0.2 mm", "aluminium")])
+def test_mirror_image_of_a_source_carries_radiance_times_solid_angle(tmp_path, radius, metal):
+    """The mirror image of a sphere of radiance L and radius R seen at distance D (camera to
+    the virtual centre) adds up, over the pixels, to R_F L Omega with
+    Omega = 2 pi (1 - sqrt(1 - (R/D)^2)) and R_F the Fresnel reflectance at the mirror angle
+    (sum over pixels of Y x pixel solid angle). This holds for sub-pixel images (drawn by
+    glint_pass) and for images of many pixels alike."""
+    scene = _scene(tmp_path, MIRROR_SCENE, cspp=4, radius=radius, metal=metal)
+    ds = render(scene, progress=False)
+    y = ds["XYZ"].sel(channel="Y").values.astype(float)
+    w, h = 40, 30
+    tw = math.tan(math.radians(40) / 2)
+    th = tw * h / w
+    xs = (2 * (np.arange(w) + 0.5) / w - 1) * tw
+    ys = (1 - 2 * (np.arange(h) + 0.5) / h) * th
+    cos3 = (1 + xs[None, :] ** 2 + ys[:, None] ** 2) ** -1.5
+    a_pix = 4 * tw * th / (w * h)
+    total = float(np.sum(y * a_pix * cos3))
+    src = scene.sources[0]
+    cam = np.asarray(scene.camera.position)
+    virtual = np.asarray(src.position) * np.array([1, 1, -1])
+    dist = float(np.linalg.norm(virtual - cam))
+    omega = 2 * math.pi * (1 - math.sqrt(1 - (src.radius_m / dist) ** 2))
+    if metal == "perfect":
+        r_f = 1.0
+    else:
+        from scatterkit.materials import Material
+        from scatterkit.polarization import fresnel_reflectance
+        from scatterkit.render.film import cmf_bins, source_bins
+
+        cos_i = float(virtual[2] - cam[2]) / dist * -1
+        wl = scene.settings.wavelengths.wavelengths_m
+        eps = Material.resolve("aluminium").index(wl) ** 2
+        rf = fresnel_reflectance(math.acos(abs(cos_i)), eps)
+        lb = source_bins(scene.settings.wavelengths, "D65", 1.0)
+        r_f = float(np.sum(rf * lb * cmf_bins(scene.settings.wavelengths)[:, 1]))
+    # the image's edge pixels are integrated with 16 x camera_spp samples per pixel and the
+    # pixel solid angle is taken at the pixel centre: together well below 1 %
+    assert total == pytest.approx(r_f * src.radiance * omega, rel=0.01)

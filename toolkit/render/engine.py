@@ -228,6 +228,20 @@ def prepare(scene: Any) -> Prepared:
     tan_h = tan_w * st.height / st.width
     cam = np.concatenate([pos, fwd, right, up, [tan_w, tan_h]])
 
+    # -- flat smooth objects whose mirror images of the sources glint_pass draws
+    n_obj = len(centres)
+    obj_plane = np.zeros((n_obj, 4))
+    obj_glint = np.zeros(n_obj, np.int32)
+    for i, obj in enumerate(scene.objects):
+        m = mat_names.index(obj.material)
+        smooth = mat_type[m] in (CONDUCTOR, PERFECT_MIRROR, DIELECTRIC) or (
+            mat_type[m] == DIFFRACTIVE and mat_geometric[m] == 0)
+        if obj.shape == "rect" and smooth:
+            n = _unit(_vec(obj.normal), "rect normal")
+            obj_plane[i] = (*n, float(n @ _vec(obj.center)))
+            obj_glint[i] = 1
+    src_obj = np.arange(len(scene.objects), len(scene.objects) + n_src, dtype=np.int32)
+
     lo = [pos, *(c - r for c, r in zip(centres, radii, strict=True))]
     hi = [pos, *(c + r for c, r in zip(centres, radii, strict=True))]
     diag = float(np.linalg.norm(np.max(hi, axis=0) - np.min(lo, axis=0)))
@@ -238,12 +252,45 @@ def prepare(scene: Any) -> Prepared:
         mat_ior=mat_ior, mat_medium=mat_medium, mat_dif=mat_dif, mat_geometric=mat_geometric,
         mat_source=mat_source, med_sigma_s=med_sigma_s, med_sigma_t=med_sigma_t,
         src_pos=src_pos, src_radius=src_radius, src_flux=src_flux, src_radiance=src_radiance,
-        src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj, cam=cam,
+        src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj,
+        src_obj=src_obj, obj_plane=obj_plane, obj_glint=obj_glint, cam=cam,
         eps=max(1e-9, 1e-7 * diag),
     )
     return Prepared(scene=scene, geometry=geometry, stack=stack, arrays=arrays,
                     sampling=sampling, width=int(st.width), height=int(st.height),
                     object_names=tuple(names))
+
+
+def _glint_pairs(prep: Prepared, rays_per_pixel: int) -> tuple[np.ndarray, ...]:
+    """(object, source, samples) of every flat smooth object and source outside media.
+
+    The samples are ``16 x rays_per_pixel`` per pixel the source's mirror image covers (at
+    least 256), so its edge is resolved as finely as a pixel seen with that many rays.
+    """
+    a = prep.arrays
+    cam = a.cam[:3]
+    a_pix = 4.0 * a.cam[12] * a.cam[13] / (prep.width * prep.height)
+    objs, srcs, counts = [], [], []
+    for o in np.flatnonzero(a.obj_glint):
+        n, d = a.obj_plane[o, :3], a.obj_plane[o, 3]
+        for k in range(a.src_pos.shape[0]):
+            if a.src_medium[k] >= 0:
+                continue
+            hs = float(n @ a.src_pos[k] - d)
+            hc = float(n @ cam - d)
+            if hs * hc <= 0:
+                continue
+            dist = float(np.linalg.norm(a.src_pos[k] - 2 * hs * n - cam))
+            if dist <= a.src_radius[k]:
+                continue
+            sin_a = a.src_radius[k] / dist
+            omega = 2 * math.pi * (1 - math.sqrt(1 - sin_a * sin_a))
+            n_pix = omega / a_pix
+            objs.append(o)
+            srcs.append(k)
+            counts.append(int(min(4e6, max(256.0, 16 * rays_per_pixel * max(1.0, n_pix)))))
+    return (np.asarray(objs, np.int32), np.asarray(srcs, np.int32),
+            np.asarray(counts, np.int64))
 
 
 def _seed(seed: int, *stream: int) -> int:
@@ -288,7 +335,7 @@ def render(
 
     import xarray as xr
 
-    from .integrator import camera_pass, trace_light
+    from .integrator import camera_pass, glint_pass, trace_light
     from .scene import Scene, load_scene
 
     if not isinstance(scene, Scene):
@@ -307,9 +354,13 @@ def render(
     n_sub = min(4, int(st.camera_spp))
     sub_spp = -(-int(st.camera_spp) // n_sub)
     cam_subs = np.zeros((n_sub, h, w, nl), np.float64)
+    pair_obj, pair_src, pair_n = _glint_pairs(prep, int(st.camera_spp))
+    pair_n = -(-pair_n // n_sub)
     for i in range(n_sub):
         camera_pass(g, d, a, cam_subs[i], w, h, sub_spp, int(st.max_depth),
                     _seed(seed, 0, i) % (1 << 30))
+        glint_pass(g, d, a, cam_subs[i], w, h, pair_obj, pair_src, pair_n,
+                   _seed(seed, 2, i) % (1 << 30))
     cam_film = cam_subs.mean(axis=0)
     ybar0 = _film.cmf_bins(prep.sampling)[:, 1]
     if n_sub >= 2:

@@ -48,6 +48,7 @@ __all__ = [
     "PERFECT_MIRROR",
     "SceneArrays",
     "camera_pass",
+    "glint_pass",
     "trace_light",
 ]
 
@@ -86,6 +87,9 @@ class SceneArrays(NamedTuple):
     src_radiance: np.ndarray  # (n_src, nl) float64: L per bin (relative units)
     src_cdf: np.ndarray       # (n_src,) float64, cumulative choice probability
     src_medium: np.ndarray    # (n_src,) int32, medium the source sits in, or -1
+    src_obj: np.ndarray       # (n_src,) int32, the object index of the source's sphere
+    obj_plane: np.ndarray     # (n_obj, 4) float64: unit normal and offset n.x of a rect
+    obj_glint: np.ndarray     # (n_obj,) int32, 1: mirror images in it come from glint_pass
     src_medium_obj: np.ndarray  # (n_src,) int32, the object holding that medium, or -1
     cam: np.ndarray           # (14,) float64: position, forward, right, up, tan(w/2), tan(h/2)
     eps: float                # ray offset, m
@@ -476,7 +480,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
     dif_d = -1          # a diffractive vertex whose delta part the ray followed
     dif_cos = 0.0
     dif_len = 0.0       # path length since that vertex
-    for _ in range(max_depth):
+    first_glint = False  # vertex 0 reflected the ray in a plane whose images glint_pass draws
+    for v in range(max_depth):
         t, kind, prim, b1, b2 = intersect(g, ox, oy, oz, dx, dy, dz, 0.0, np.inf)
         if kind < 0:
             return
@@ -491,6 +496,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
         mt = a.mat_type[mat]
         if mt == EMITTER:
             k = a.mat_source[mat]
+            if v == 1 and first_glint and a.src_medium[k] < 0:
+                return  # camera -> plane -> source: counted by glint_pass
             if dif_d >= 0:
                 ratio = a.src_radius[k] / (dif_len + a.src_radius[k])
                 if not dif_specular(dstack, dif_d, dif_cos, ratio, tmp):
@@ -507,12 +514,14 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
         if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
             nsx, nsy, nsz = -nsx, -nsy, -nsz
         cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
+        glint = v == 0 and a.obj_glint[obj] == 1
         if mt == CONDUCTOR or mt == PERFECT_MIRROR:
             if mt == CONDUCTOR:
                 for j in range(nl):
                     beta[j] *= _fresnel_conductor(cos_i, a.mat_eta[mat, j], a.mat_kappa[mat, j])
             dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
             ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+            first_glint = glint
         elif mt == DIELECTRIC:
             n_in = a.mat_ior[mat]
             eta = 1.0 / n_in if front else n_in
@@ -520,6 +529,7 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
             if np.random.random() < fr:
                 dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
                 ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+                first_glint = glint
             else:
                 ok, dx, dy, dz = _refract(dx, dy, dz, nsx, nsy, nsz, eta)
                 if not ok:
@@ -532,8 +542,100 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
             dif_len = 0.0
             dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
             ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+            first_glint = glint
         else:
             return
+
+
+@njit(cache=True, error_model="numpy")
+def glint_pass(g, dstack, a, film, width, height, pair_obj, pair_src, pair_n, seed):
+    """Mirror images of the sources in flat smooth surfaces, sampled where they are.
+
+    A small source seen in a flat mirror (or as the coherent peak of a flat diffractive bar) is
+    an image far smaller than a pixel, which jittered camera rays find only by chance. For each
+    pair (flat object ``pair_obj[q]``, source ``pair_src[q]``) this draws ``pair_n[q]`` camera
+    directions uniformly inside the cone that the source's mirror image subtends at the camera
+    (solid angle Omega), follows each to the plane and on to the source, and adds
+    beta L Omega / (n Omega_pixel) to the pixel the direction falls in: an unbiased estimate
+    of the camera -> plane -> source paths, which :func:`camera_pass` then leaves out.
+    """
+    nl = film.shape[2]
+    np.random.seed(seed)
+    beta = np.empty(nl)
+    tmp = np.empty(nl)
+    cam = a.cam
+    qx, qy, qz = cam[0], cam[1], cam[2]
+    for q in range(pair_obj.shape[0]):
+        o = pair_obj[q]
+        k = pair_src[q]
+        n_s = pair_n[q]
+        mat = a.obj_mat[o]
+        mt = a.mat_type[mat]
+        pnx, pny, pnz = a.obj_plane[o, 0], a.obj_plane[o, 1], a.obj_plane[o, 2]
+        pd = a.obj_plane[o, 3]
+        cx, cy, cz = a.src_pos[k, 0], a.src_pos[k, 1], a.src_pos[k, 2]
+        rad = a.src_radius[k]
+        hs = _dot(pnx, pny, pnz, cx, cy, cz) - pd
+        hc = _dot(pnx, pny, pnz, qx, qy, qz) - pd
+        if hs * hc <= 0.0:
+            continue
+        vx, vy, vz = cx - 2.0 * hs * pnx, cy - 2.0 * hs * pny, cz - 2.0 * hs * pnz
+        ax, ay, az = vx - qx, vy - qy, vz - qz
+        dist = math.sqrt(ax * ax + ay * ay + az * az)
+        if dist <= rad:
+            continue
+        ax, ay, az = ax / dist, ay / dist, az / dist
+        sin_a = rad / dist
+        cos_a = math.sqrt(max(0.0, 1.0 - sin_a * sin_a))
+        omega = 2.0 * math.pi * (1.0 - cos_a)
+        ux, uy, uz, bx, by, bz = _frame(ax, ay, az, 1.0, 0.0, 0.0)
+        for _ in range(n_s):
+            ct = 1.0 - np.random.random() * (1.0 - cos_a)
+            st = math.sqrt(max(0.0, 1.0 - ct * ct))
+            phi = 2.0 * math.pi * np.random.random()
+            lx, ly = st * math.cos(phi), st * math.sin(phi)
+            dx = lx * ux + ly * bx + ct * ax
+            dy = lx * uy + ly * by + ct * ay
+            dz = lx * uz + ly * bz + ct * az
+            ix, iy, wpix, _d = _camera_project(cam, width, height, qx + dx, qy + dy, qz + dz)
+            if ix < 0:
+                continue
+            t, kind, prim, b1, b2 = intersect(g, qx, qy, qz, dx, dy, dz, 0.0, np.inf)
+            if kind < 0 or object_index(g, kind, prim) != o:
+                continue
+            px, py, pz = qx + t * dx, qy + t * dy, qz + t * dz
+            nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
+            front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
+            if not front:
+                ngx, ngy, ngz = -ngx, -ngy, -ngz
+            if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
+                nsx, nsy, nsz = -nsx, -nsy, -nsz
+            cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
+            rx, ry, rz = _reflect(dx, dy, dz, nsx, nsy, nsz)
+            _t2, kind2, prim2, _b1, _b2 = intersect(g, px + a.eps * ngx, py + a.eps * ngy,
+                                                   pz + a.eps * ngz, rx, ry, rz, 0.0, np.inf)
+            if kind2 < 0 or object_index(g, kind2, prim2) != a.src_obj[k]:
+                continue
+            if mt == CONDUCTOR:
+                for j in range(nl):
+                    beta[j] = _fresnel_conductor(cos_i, a.mat_eta[mat, j], a.mat_kappa[mat, j])
+            elif mt == PERFECT_MIRROR:
+                for j in range(nl):
+                    beta[j] = 1.0
+            elif mt == DIELECTRIC:
+                n_in = a.mat_ior[mat]
+                fr = _fresnel_dielectric(cos_i, 1.0 / n_in if front else n_in)
+                for j in range(nl):
+                    beta[j] = fr
+            else:
+                s_len = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
+                if not dif_specular(dstack, a.mat_dif[mat], cos_i, rad / s_len, tmp):
+                    continue
+                for j in range(nl):
+                    beta[j] = tmp[j]
+            wgt = omega / n_s * wpix
+            for j in range(nl):
+                film[iy, ix, j] += beta[j] * a.src_radiance[k, j] * wgt
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
