@@ -7,6 +7,7 @@ its batches), not from fixed margins.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 
@@ -75,13 +76,19 @@ def _plane_hits(scene, w, h):
     return p, inside
 
 
-def test_irradiance_under_spherical_source(tmp_path):
+@pytest.mark.parametrize("direct", ["camera", "light"])
+def test_irradiance_under_spherical_source(tmp_path, direct):
     """A Lambertian plane under a spherical source of radiance L, radius R, whose centre is at
     distance D and angle theta from the normal, has radiance a L (R/D)^2 cos(theta) (exact
-    while the whole sphere is above the plane)."""
+    while the whole sphere is above the plane). Checked for both estimators of direct light:
+    sampling the source from the camera side, and light tracing with camera connections."""
     w, h = 48, 36
-    scene = _scene(tmp_path, PLANE_SCENE, w=w, h=h, spp=400, depth=1, albedo=0.5)
-    ds = render(scene, progress=False)
+    scene = _scene(tmp_path, PLANE_SCENE, w=w, h=h, spp=400 if direct == "light" else 1,
+                   depth=1, albedo=0.5)
+    if direct == "camera":
+        scene = dataclasses.replace(
+            scene, settings=dataclasses.replace(scene.settings, camera_spp=64))
+    ds = render(scene, progress=False, direct=direct)
     y = ds["XYZ"].sel(channel="Y").values
     se = ds["Y_stderr"].values
     p, inside = _plane_hits(scene, w, h)
@@ -99,9 +106,11 @@ def test_irradiance_under_spherical_source(tmp_path):
     miss = np.linalg.norm(to_src - along[..., None] * cam_d, axis=-1) > 1.5 * r
     m = inside & miss
     assert m.sum() > 0.8 * inside.sum()
-    z = (y[m] - expected[m]) / se[m]
-    # per-pixel errors are Monte Carlo noise: chi^2 per pixel ~ 1, no mean offset
-    assert 0.7 < float(np.mean(z**2)) < 1.4
+    # per-pixel errors are Monte Carlo noise of the size the renderer reports: the summed
+    # squared error over ~1500 pixels matches the summed reported variance within ~10 %
+    # (the variance estimates themselves come from 16 or more batches each)
+    ratio = float(np.sum((y[m] - expected[m]) ** 2) / np.sum(se[m] ** 2))
+    assert 0.75 < ratio < 1.3, ratio
     rel = (y[m] - expected[m]) / expected[m]
     mean_se = float(np.sqrt(np.sum((se[m] / expected[m]) ** 2)) / m.sum())
     # the pixel-centre evaluation of a smooth field adds a bias below 1e-3 at this sampling

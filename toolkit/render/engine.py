@@ -65,13 +65,17 @@ def _object_triangles(obj: Any, base: Path) -> tuple[np.ndarray, np.ndarray] | N
     return None
 
 
-def prepare(scene: Any) -> Prepared:
+def prepare(scene: Any, *, direct: str = "camera") -> Prepared:
     """Compile a :class:`scatterkit.render.scene.Scene` into the kernels' arrays.
 
     Parameters
     ----------
     scene : Scene
         A loaded and checked scene (:func:`scatterkit.render.scene.load_scene`).
+    direct : {"camera", "light"}
+        Who renders a surface lit straight from a source: the camera pass (default; one
+        direction per source and camera ray, far less noise) or light tracing alone. Both
+        are unbiased; the choice exists so that they can be checked against each other.
 
     Returns
     -------
@@ -90,6 +94,8 @@ def prepare(scene: Any) -> Prepared:
         SceneArrays,
     )
 
+    if direct not in ("camera", "light"):
+        raise ScatterkitValueError(f"direct must be 'camera' or 'light', got {direct!r}")
     st = scene.settings
     sampling = st.wavelengths
     wl = np.asarray(sampling.wavelengths_m, dtype=np.float64)
@@ -254,6 +260,7 @@ def prepare(scene: Any) -> Prepared:
         src_pos=src_pos, src_radius=src_radius, src_flux=src_flux, src_radiance=src_radiance,
         src_cdf=src_cdf, src_medium=src_medium, src_medium_obj=src_medium_obj,
         src_obj=src_obj, obj_plane=obj_plane, obj_glint=obj_glint, cam=cam,
+        direct_camera=1 if direct == "camera" else 0,
         eps=max(1e-9, 1e-7 * diag),
     )
     return Prepared(scene=scene, geometry=geometry, stack=stack, arrays=arrays,
@@ -306,6 +313,7 @@ def render(
     time_s: float | None = None,
     seed: int | None = None,
     progress: bool | None = None,
+    direct: str = "camera",
 ) -> Any:
     """Render a scene: light tracing with camera connections plus the camera-side pass.
 
@@ -322,6 +330,9 @@ def render(
         Seed (default the scene's ``[render] seed``).
     progress : bool, optional
         Show a progress bar with the remaining time (default: when stderr is a terminal).
+    direct : {"camera", "light"}
+        Estimator of the light that reaches a surface straight from a source (see
+        :func:`prepare`).
 
     Returns
     -------
@@ -343,15 +354,15 @@ def render(
     if spp is not None and time_s is not None:
         raise ScatterkitValueError("give either spp or time_s, not both")
     t0 = time.perf_counter()
-    prep = prepare(scene)
+    prep = prepare(scene, direct=direct)
     st = scene.settings
     seed = int(st.seed if seed is None else seed)
     w, h = prep.width, prep.height
     nl = prep.sampling.size
     g, d, a = prep.geometry, prep.stack, prep.arrays
 
-    # the camera-side pass, in up to 4 independent sub-passes whose spread gives its noise
-    n_sub = min(4, int(st.camera_spp))
+    # the camera-side pass, in up to 16 independent sub-passes whose spread gives its noise
+    n_sub = min(16, int(st.camera_spp))
     sub_spp = -(-int(st.camera_spp) // n_sub)
     cam_subs = np.zeros((n_sub, h, w, nl), np.float64)
     pair_obj, pair_src, pair_n = _glint_pairs(prep, int(st.camera_spp))
@@ -370,7 +381,7 @@ def render(
         cam_var = np.zeros((h, w))
     del cam_subs
 
-    per_batch = N_SLOTS * PATHS_PER_SLOT
+    stat_size = PATHS_PER_SLOT
     total = None if time_s is not None else round((st.spp if spp is None else spp) * w * h)
     if total is not None and total < 1:
         raise ScatterkitValueError(f"spp must give at least one path, got {spp!r}")
@@ -416,13 +427,14 @@ def render(
             trace_light(g, d, a, films, w, h, int(st.max_depth), int(per_slot), seeds)
             img = films.astype(np.float64).sum(axis=0)
             acc += img
-            n = per_slot * N_SLOTS
-            done += n
-            if n == per_batch:
-                yb = (img @ ybar) / n
-                y_sum += yb
-                y_sq += yb * yb
-                n_full += 1
+            done += per_slot * N_SLOTS
+            if batch == 0:
+                stat_size = per_slot
+            if per_slot == stat_size:  # each slot is an independent estimate of equal size
+                ys = (films.astype(np.float64) @ ybar) / per_slot
+                y_sum += ys.sum(axis=0)
+                y_sq += (ys * ys).sum(axis=0)
+                n_full += N_SLOTS
             batch += 1
             if bar is not None:
                 el = time.perf_counter() - t_start
@@ -437,15 +449,13 @@ def render(
     xyz = _film.spectral_to_xyz(radiance, prep.sampling)
     from ..measurement import xyz_to_srgb
     rgb = xyz_to_srgb(xyz, encode=False)
-    if n_full >= 2:
-        mean = y_sum / n_full
-        var = np.maximum(y_sq / n_full - mean * mean, 0.0) * n_full / (n_full - 1)
-        stderr = np.sqrt(var / n_full * (n_full * per_batch / max(done, 1)) ** 2 + cam_var)
-    else:
-        stderr = np.full((h, w), np.nan)
+    # variance of one slot's estimate (stat_size paths), scaled to all the paths traced
+    mean = y_sum / n_full
+    var = np.maximum(y_sq / n_full - mean * mean, 0.0) * n_full / (n_full - 1)
+    stderr = np.sqrt(var * stat_size / max(done, 1) + cam_var)
     y = xyz[..., 1]
     lit = y > 0.01 * np.nanpercentile(y, 99) if np.any(y > 0) else np.zeros_like(y, bool)
-    noise = float(np.nanmedian(stderr[lit] / y[lit])) if lit.any() and n_full >= 2 else math.nan
+    noise = float(np.nanmedian(stderr[lit] / y[lit])) if lit.any() else math.nan
     ds = xr.Dataset(
         {
             "radiance": (("y", "x", "wavelength"), radiance.astype(np.float32),

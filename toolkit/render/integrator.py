@@ -92,6 +92,7 @@ class SceneArrays(NamedTuple):
     obj_glint: np.ndarray     # (n_obj,) int32, 1: mirror images in it come from glint_pass
     src_medium_obj: np.ndarray  # (n_src,) int32, the object holding that medium, or -1
     cam: np.ndarray           # (14,) float64: position, forward, right, up, tan(w/2), tan(h/2)
+    direct_camera: int        # 1: direct lighting of the first surface from the camera side
     eps: float                # ray offset, m
 
 
@@ -348,9 +349,12 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
         if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
             nsx, nsy, nsz = -nsx, -nsy, -nsz
         cix, ciy, ciz = _norm(px - cvx, py - cvy, pz - cvz)  # centre ray direction at p
+        # a surface lit straight from a source is seen by the camera pass (direct lighting,
+        # camera side); light tracing connects only the vertices after that
+        direct = depth == 0 and n_medium == 0 and a.direct_camera == 1
         if mt == DIFFUSE:
             ix, iy, w, dist = _camera_project(a.cam, width, height, px, py, pz)
-            if ix >= 0:
+            if ix >= 0 and not direct:
                 wx, wy, wz = (a.cam[0] - px) / dist, (a.cam[1] - py) / dist, (a.cam[2] - pz) / dist
                 cos_o = _dot(wx, wy, wz, ngx, ngy, ngz)
                 if cos_o > 0.0:
@@ -414,7 +418,7 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
             s = math.sqrt((px - cvx) ** 2 + (py - cvy) ** 2 + (pz - cvz) ** 2)
             ratio = rho / max(s, rho * 1.0000001)
             ix, iy, w, dist = _camera_project(a.cam, width, height, px, py, pz)
-            if ix >= 0:
+            if ix >= 0 and not direct:
                 wx, wy, wz = (a.cam[0] - px) / dist, (a.cam[1] - py) / dist, (a.cam[2] - pz) / dist
                 cos_o = _dot(wx, wy, wz, nsx, nsy, nsz)
                 if cos_o > 0.0 and _dot(wx, wy, wz, ngx, ngy, ngz) > 0.0:
@@ -470,8 +474,82 @@ def trace_light(g, dstack, a, films, width, height, max_depth, n_paths, seeds):
 
 # ---------------------------------------------------------------------------------------------
 @njit(cache=True, error_model="numpy")
-def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp):
-    """Radiance of the emitters seen along a camera ray through smooth surfaces only."""
+def _direct_light(g, dstack, a, mat, obj, px, py, pz, nsx, nsy, nsz, ngx, ngy, ngz,
+                  wox, woy, woz, beta, out, f):
+    """Light reaching a diffuse or diffractive point straight from the sources, toward wo.
+
+    One direction per source, uniform in the cone the source subtends: it decides visibility
+    (partial occlusion included) and, for classical materials, the incidence. A wave-mode
+    diffractive material is looked up with the direction to the source centre and the angular
+    radius rho/s, and receives the whole source's irradiance L Omega cos(theta_c) (the table
+    already holds the lobe convolved with the source, Eq. 44). Adds beta x radiance to ``out``.
+    """
+    nl = beta.shape[0]
+    mt = a.mat_type[mat]
+    if mt == DIFFRACTIVE:
+        tx, ty, tz, bx, by, bz = _frame(nsx, nsy, nsz, a.obj_tangent[obj, 0],
+                                        a.obj_tangent[obj, 1], a.obj_tangent[obj, 2])
+        lox = _dot(wox, woy, woz, tx, ty, tz)
+        loy = _dot(wox, woy, woz, bx, by, bz)
+        loz = _dot(wox, woy, woz, nsx, nsy, nsz)
+        if loz <= 0.0:
+            return
+    for k in range(a.src_pos.shape[0]):
+        if a.src_medium[k] >= 0:
+            continue
+        vx, vy, vz = a.src_pos[k, 0] - px, a.src_pos[k, 1] - py, a.src_pos[k, 2] - pz
+        dist = math.sqrt(vx * vx + vy * vy + vz * vz)
+        rad = a.src_radius[k]
+        if dist <= rad:
+            continue
+        cx, cy, cz = vx / dist, vy / dist, vz / dist
+        sin_a = rad / dist
+        cos_a = math.sqrt(max(0.0, 1.0 - sin_a * sin_a))
+        omega = 2.0 * math.pi * (1.0 - cos_a)
+        ux, uy, uz, bx2, by2, bz2 = _frame(cx, cy, cz, 1.0, 0.0, 0.0)
+        ct = 1.0 - np.random.random() * (1.0 - cos_a)
+        st = math.sqrt(max(0.0, 1.0 - ct * ct))
+        phi = 2.0 * math.pi * np.random.random()
+        lx, ly = st * math.cos(phi), st * math.sin(phi)
+        dx = lx * ux + ly * bx2 + ct * cx
+        dy = lx * uy + ly * by2 + ct * cy
+        dz = lx * uz + ly * bz2 + ct * cz
+        cos_g = _dot(dx, dy, dz, ngx, ngy, ngz)
+        if cos_g <= 0.0:
+            continue
+        e = a.eps
+        _t, kind, prim, _b1, _b2 = intersect(g, px + e * ngx, py + e * ngy, pz + e * ngz,
+                                            dx, dy, dz, 0.0, np.inf)
+        if kind < 0 or object_index(g, kind, prim) != a.src_obj[k]:
+            continue
+        if mt == DIFFUSE:
+            k_w = cos_g * omega / math.pi
+            for j in range(nl):
+                out[j] += beta[j] * a.mat_albedo[mat, j] * k_w * a.src_radiance[k, j]
+        else:
+            if a.mat_geometric[mat] == 1:
+                wix, wiy, wiz = dx, dy, dz
+            else:
+                wix, wiy, wiz = cx, cy, cz
+            liz = _dot(wix, wiy, wiz, nsx, nsy, nsz)
+            if liz <= 0.0:
+                continue
+            lix = _dot(wix, wiy, wiz, tx, ty, tz)
+            liy = _dot(wix, wiy, wiz, bx, by, bz)
+            dif_eval(dstack, a.mat_dif[mat], lix, liy, liz, lox, loy, loz, sin_a, f)
+            k_w = liz * omega
+            for j in range(nl):
+                out[j] += beta[j] * f[j] * k_w * a.src_radiance[k, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp, f):
+    """Radiance along a camera ray that follows smooth surfaces only.
+
+    It adds the emitters it reaches and, at the first diffuse or diffractive surface, the
+    light that surface receives straight from the sources (:func:`_direct_light`); light
+    tracing skips exactly those paths.
+    """
     nl = beta.shape[0]
     for j in range(nl):
         beta[j] = 1.0
@@ -505,7 +583,7 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
                 for j in range(nl):
                     beta[j] *= tmp[j]
             for j in range(nl):
-                out[j] = beta[j] * a.src_radiance[k, j]
+                out[j] += beta[j] * a.src_radiance[k, j]
             return
         nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
         front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
@@ -515,6 +593,9 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp)
             nsx, nsy, nsz = -nsx, -nsy, -nsz
         cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
         glint = v == 0 and a.obj_glint[obj] == 1
+        if (mt == DIFFUSE or mt == DIFFRACTIVE) and dif_d < 0 and a.direct_camera == 1:
+            _direct_light(g, dstack, a, mat, obj, px, py, pz, nsx, nsy, nsz, ngx, ngy, ngz,
+                          -dx, -dy, -dz, beta, out, f)
         if mt == CONDUCTOR or mt == PERFECT_MIRROR:
             if mt == CONDUCTOR:
                 for j in range(nl):
@@ -652,6 +733,7 @@ def camera_pass(g, dstack, a, film, width, height, spp, max_depth, seed):
         beta = np.empty(nl)
         out = np.empty(nl)
         tmp = np.empty(nl)
+        f = np.empty(nl)
         for col in range(width):
             for _ in range(spp):
                 fx = (col + np.random.random()) / width
@@ -663,6 +745,6 @@ def camera_pass(g, dstack, a, film, width, height, spp, max_depth, seed):
                 dz = cam[5] + xi * cam[8] + yi * cam[11]
                 dx, dy, dz = _norm(dx, dy, dz)
                 _camera_ray(g, dstack, a, cam[0], cam[1], cam[2], dx, dy, dz, max_depth,
-                            beta, out, tmp)
+                            beta, out, tmp, f)
                 for j in range(nl):
                     film[row, col, j] += out[j] / spp
