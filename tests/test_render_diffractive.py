@@ -620,3 +620,169 @@ def test_geometric_mode_reads_the_surface_file_and_defaults_to_the_tables_materi
     np.testing.assert_allclose(st_file.brdf, st_map.brdf, rtol=1e-5, atol=1e-6)
     assert st_file.mat_mode[0] == 1 and not st_file.node_delta.any()
     assert st_file.theta_rad.size == len(dv.GEOMETRIC_THETA_DEG)
+
+
+# -- the build: fast paths against the plain numpy formulation ----------------------------------
+def _slope_pdf_reference(hm, sym):
+    """The slope histogram as np.quantile / np.histogram2d of the stored samples."""
+    h = np.asarray(hm.heights_m, dtype=float)
+    sx = (h[1:-1, 2:] - h[1:-1, :-2]) / (2 * hm.pitch_x_m)
+    sy = (h[2:, 1:-1] - h[:-2, 1:-1]) / (2 * hm.pitch_y_m)
+    ok = np.isfinite(sx) & np.isfinite(sy)
+    sx, sy = sx[ok], sy[ok]
+    if sym == 0:
+        ang = np.arange(16) * (2 * math.pi / 16)
+        c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
+        sx, sy = (c * sx - s * sy).ravel(), (s * sx + c * sy).ravel()
+    elif sym == 1:
+        sx = np.concatenate([sx, -sx, sx, -sx])
+        sy = np.concatenate([sy, sy, -sy, -sy])
+    n_total = sx.size
+    s_max = max(1.1 * float(np.quantile(np.maximum(np.abs(sx), np.abs(sy)), 0.999)), 1e-6)
+    n_bins = int(np.clip(round(math.sqrt(n_total) / 4), 24, 128))
+    ds = 2 * s_max / n_bins
+    hist, _, _ = np.histogram2d(sy, sx, bins=n_bins, range=[[-s_max, s_max], [-s_max, s_max]])
+    k = np.array([0.25, 0.5, 0.25])
+    hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 0, hist)
+    hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, hist)
+    return hist / (n_total * ds * ds), s_max, ds, n_total
+
+
+def _geometric_grid_reference(pdf, s_max, ds, theta, phi, res, fres, sub=4):
+    """Cell averages of the slope-distribution BRDF, vectorised numpy (map_coordinates for
+    the bilinear slope density, np.interp for the Fresnel factor)."""
+    from scipy.ndimage import map_coordinates
+
+    cos_grid, fvals = fres
+    nl = fvals.shape[1]
+    cell = 2.0 / res
+    off = (np.arange(sub) + 0.5) / sub * cell
+    edges = -1.0 + np.arange(res) * cell
+    ex = edges[None, :, None, None] + off[None, None, None, :]
+    ey = edges[:, None, None, None] + off[None, None, :, None]
+    ex, ey = (a.reshape(-1) for a in np.broadcast_arrays(ex, ey))
+    r2 = ex * ex + ey * ey
+    ok = r2 < 1.0
+    out = np.zeros((ex.size, nl))
+    ci = math.cos(theta)
+    wix, wiy = math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi)
+    ez = np.sqrt(np.clip(1.0 - r2[ok], 0.0, None))
+    hx, hy, hz = ex[ok] + wix, ey[ok] + wiy, ez + ci
+    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
+    hx, hy, hz = hx / norm, hy / norm, hz / norm
+    cos_d = np.clip(wix * hx + wiy * hy + ci * hz, 0.0, 1.0)
+    good = hz > 1e-9
+    slope_x = np.where(good, -hx / np.where(good, hz, 1.0), 1e9)
+    slope_y = np.where(good, -hy / np.where(good, hz, 1.0), 1e9)
+    coords = np.stack([(slope_y + s_max) / ds - 0.5, (slope_x + s_max) / ds - 0.5])
+    p = map_coordinates(pdf, coords, order=1, mode="constant", cval=0.0)
+    base = np.where(good, p / (4.0 * ci * np.maximum(ez, 1e-12) * hz**4), 0.0)
+    for il in range(nl):
+        out[ok, il] = base * np.interp(cos_d, cos_grid, fvals[:, il])
+    return out.reshape(res, res, sub, sub, nl).mean(axis=(2, 3)).astype(np.float32)
+
+
+@pytest.mark.parametrize("n", [16, 17, 999, 4096])
+def test_streamed_slope_quantile_is_numpys(n):
+    rng = np.random.default_rng(n)
+    # quantised slopes: ties across the rotations and within the located bins
+    sx = np.round(rng.normal(0, 0.1, n), 3)
+    sy = np.round(rng.normal(0, 0.3, n), 3)
+    ang = np.arange(16) * (2 * math.pi / 16)
+    c, s = np.cos(ang), np.sin(ang)
+    for mode, rep in ((0, 1), (1, 4), (1, 1)):
+        if mode == 0:
+            m = np.maximum(np.abs(c[:, None] * sx - s[:, None] * sy),
+                           np.abs(s[:, None] * sx + c[:, None] * sy)).ravel()
+        else:
+            m = np.tile(np.maximum(np.abs(sx), np.abs(sy)), rep)
+        srt = np.sort(m)
+        for q in (0.0, 0.3, 0.5, 0.999, 1.0):
+            got = dv._quantile_linear(m.size, q, lambda lo, hi, mode=mode, rep=rep:
+                                      dv._max_abs_order_stats(sx, sy, c, s, mode, lo // rep,
+                                                              hi // rep))
+            assert got == np.quantile(m, q), (mode, rep, q)
+            lo, hi = int(q * (m.size - 1)), min(int(q * (m.size - 1)) + 1, m.size - 1)
+            assert dv._max_abs_order_stats(sx, sy, c, s, mode, lo // rep, hi // rep) == (
+                srt[lo], srt[hi])
+
+
+@pytest.mark.parametrize("sym", [0, 1, 2])
+def test_slope_pdf_matches_the_stored_sample_histogram(brushed_map, sym):
+    pdf, s_max, ds = dv._slope_pdf(brushed_map, sym)
+    ref, s_ref, ds_ref, n_total = _slope_pdf_reference(brushed_map, sym)
+    assert s_max == pytest.approx(s_ref, rel=1e-12) and ds == pytest.approx(ds_ref, rel=1e-12)
+    # the same bins: at most a sample or two on a bin edge may land in the neighbour
+    assert np.abs(pdf - ref).sum() * ds * ds <= 2.0 / n_total
+
+
+def test_geometric_grids_match_the_numpy_reference(brushed_map, sampling):
+    pdf, s_max, ds = dv._slope_pdf(brushed_map, 1)
+    fres = dv._fresnel_lookup("aluminium", np.asarray(sampling.wavelengths_m))
+    thetas = np.radians([0.0, 30.0, 70.0, 88.0])
+    for phi in (0.0, 0.7, math.pi / 2):
+        got = dv._geometric_grids(pdf, s_max, ds, thetas, phi, RES, fres)
+        assert got.dtype == np.float32 and got.shape == (thetas.size, RES, RES, 4)
+        for k, t in enumerate(thetas):
+            ref = _geometric_grid_reference(pdf, s_max, ds, float(t), phi, RES, fres)
+            np.testing.assert_allclose(got[k], ref, rtol=1e-6, atol=0)
+
+
+def test_sampling_tables_are_float32_and_exactly_what_the_sampler_draws(stack, sampling):
+    """pmf is the product of the stored marginal and conditional CDF steps (what dif_sample
+    picks) and within 1e-7 of the ideal float64 weights; the CDFs are within float32
+    rounding of the ideal ones."""
+    st = stack
+    assert st.pmf.dtype == np.float32 and st.cdf_u.dtype == np.float32
+    assert st.cdf_v.dtype == np.float64
+    uu, vv = dv._cell_centres(RES)
+    inside = uu * uu + vv * vv < 1.0
+    for k in range(st.node_cell0.size):
+        c0, r0 = int(st.node_cell0[k]), int(st.node_row0[k])
+        grid = st.brdf[c0:c0 + RES * RES].reshape(RES, RES, -1).astype(np.float64)
+        pmf = st.pmf[c0:c0 + RES * RES].reshape(RES, RES).astype(np.float64)
+        cu = st.cdf_u[c0:c0 + RES * RES].reshape(RES, RES).astype(np.float64)
+        cv = st.cdf_v[r0:r0 + RES]
+        steps_u = np.diff(cu, axis=1, prepend=0.0)
+        steps_v = np.diff(cv, prepend=0.0)
+        np.testing.assert_allclose(pmf, steps_v[:, None] * steps_u, rtol=1e-7, atol=0)
+        assert np.all(steps_u >= 0) and np.all(steps_v >= 0) and np.all(cu[:, -1] == 1.0)
+        # the ideal weights: (m + box m) / 2, normalised
+        m = grid.mean(axis=-1)
+        pad = np.pad(m, 1)
+        box = sum(pad[1 + a:1 + a + RES, 1 + b:1 + b + RES]
+                  for a in (-1, 0, 1) for b in (-1, 0, 1)) / 9.0
+        q = 0.5 * m + 0.5 * box
+        q = q if q.sum() > 0 else inside.astype(float)
+        ideal = q / q.sum()
+        rows = ideal.sum(axis=1)
+        np.testing.assert_allclose(pmf, ideal, rtol=0, atol=1e-7)
+        ideal_u = np.where(rows[:, None] > 0, np.cumsum(ideal, axis=1) / rows[:, None],
+                           (np.arange(RES) + 1.0) / RES)
+        np.testing.assert_allclose(cu, ideal_u, rtol=0, atol=6e-8)
+        np.testing.assert_allclose(cv, np.cumsum(rows), rtol=0, atol=1e-12)
+        assert st.node_diffuse[k] == pytest.approx(m.sum() * H * H, rel=1e-12)
+
+
+def test_identical_nodes_of_the_azimuth_tables_share_their_cells(brushed_map, sampling):
+    """Geometric mirror mode: the normal-incidence node is the same in both azimuth tables and
+    is stored once; every node still holds its own grid."""
+    st = dv.build_stack([_spec([], "mirror", "geometric", surface=brushed_map,
+                               conductor="aluminium", resolution=RES)], sampling)
+    nth = len(dv.GEOMETRIC_THETA_DEG)
+    t0, t1 = int(st.tab_node0[0]), int(st.tab_node0[1])
+    assert st.node_cell0[t1] == st.node_cell0[t0] and st.node_row0[t1] == st.node_row0[t0]
+    assert len(set(st.node_cell0.tolist())) == 2 * nth - 1
+    assert st.brdf.shape[0] == st.pmf.size == (2 * nth - 1) * RES * RES
+    pdf, s_max, ds = dv._slope_pdf(brushed_map, 1)
+    fres = dv._fresnel_lookup("aluminium", np.asarray(sampling.wavelengths_m))
+    theta = np.radians(dv.GEOMETRIC_THETA_DEG)
+    for t, phi in enumerate((0.0, math.pi / 2)):
+        grids = dv._geometric_grids(pdf, s_max, ds, theta, phi, RES, fres)
+        for i in range(nth):
+            np.testing.assert_array_equal(_node_grid(st, 0, i, 0, t), grids[i])
+    # the kernels see the same lobe through either table at normal incidence
+    a, b = np.zeros(4), np.zeros(4)
+    dv.dif_eval(st, 0, 0.0, 0.0, 1.0, 0.3, 0.1, math.sqrt(0.9), 0.01, a)
+    dv.dif_eval(st, 0, 0.0, 1e-9, 1.0, 0.3, 0.1, math.sqrt(0.9), 0.01, b)
+    np.testing.assert_allclose(a, b, rtol=1e-6)

@@ -118,7 +118,9 @@ slopes of variance :math:`\\sigma_\\parallel^2` in the plane of incidence.
 Memory
 ------
 See :class:`DiffractiveStack`: the BRDF grids dominate, ``4 n_lambda resolution^2`` bytes per
-(table, theta, ratio) node (float32), plus 16 bytes per cell for the sampling tables.
+(table, theta, ratio) node (float32), plus 8 bytes per cell for the sampling tables (float32
+pmf and conditional CDF). A node equal to the same (theta, ratio) node of an earlier azimuth
+table of its material -- normal incidence, the same for every azimuth -- is stored once.
 
 References
 ----------
@@ -135,7 +137,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..errors import ScatterkitValueError
 
@@ -278,37 +280,42 @@ def load_table_info(path: str | Path) -> TableInfo:
     path = Path(path)
     ds = _open(path)
     try:
-        th = np.asarray(ds["theta_i"].values, dtype=float)
-        ratio = np.asarray(ds["source_ratio"].values, dtype=float)
-        wl = np.asarray(ds["wavelength"].values, dtype=float)
-        res = int(ds.sizes["u"])
-        if int(ds.sizes["v"]) != res:
-            raise TableError(f"{path}: the direction grid is not square ({ds.sizes['v']} x {res})")
-        for name, grid in (("theta_i", th), ("source_ratio", ratio), ("wavelength", wl)):
-            if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
-                raise TableError(f"{path}: coordinate {name!r} is empty, not finite or not "
-                                 "ascending")
-        if th.min() < 0 or th.max() >= math.pi / 2 or ratio.min() < 0 or ratio.max() >= 1:
-            raise TableError(f"{path}: theta_i must lie in [0, pi/2) and source_ratio in [0, 1)")
-        albedo = np.asarray(ds["albedo"].values, dtype=float)
-        if not np.any(np.isfinite(albedo)):
-            raise TableError(f"{path}: the table holds no finite value (NaN-only albedo)")
-        edges = (np.asarray(ds["wavelength_edges"].values, dtype=float)
-                 if "wavelength_edges" in ds.variables else None)
-        attrs = ds.attrs
-        phi = float(attrs.get("phi_i_rad", 0.0))
-        if not math.isfinite(phi):
-            raise TableError(f"{path}: attribute phi_i_rad is not finite")
-        size = (float(attrs.get("patch_size_x_m", np.nan)),
-                float(attrs.get("patch_size_y_m", np.nan)))
-        return TableInfo(path=path, theta_i_rad=_readonly(th), source_ratio=_readonly(ratio),
-                         wavelengths_m=_readonly(wl),
-                         wavelength_edges_m=None if edges is None else _readonly(edges),
-                         phi_i_rad=phi, resolution=res,
-                         material=str(attrs.get("material", "")), patch_size_m=size,
-                         surface_file=str(attrs.get("surface_file", "")))
+        return _info_from_ds(ds, path)
     finally:
         ds.close()
+
+
+def _info_from_ds(ds: Any, path: Path) -> TableInfo:
+    """:func:`load_table_info` of a table already opened by :func:`_open`."""
+    th = np.asarray(ds["theta_i"].values, dtype=float)
+    ratio = np.asarray(ds["source_ratio"].values, dtype=float)
+    wl = np.asarray(ds["wavelength"].values, dtype=float)
+    res = int(ds.sizes["u"])
+    if int(ds.sizes["v"]) != res:
+        raise TableError(f"{path}: the direction grid is not square ({ds.sizes['v']} x {res})")
+    for name, grid in (("theta_i", th), ("source_ratio", ratio), ("wavelength", wl)):
+        if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(np.diff(grid) <= 0):
+            raise TableError(f"{path}: coordinate {name!r} is empty, not finite or not "
+                             "ascending")
+    if th.min() < 0 or th.max() >= math.pi / 2 or ratio.min() < 0 or ratio.max() >= 1:
+        raise TableError(f"{path}: theta_i must lie in [0, pi/2) and source_ratio in [0, 1)")
+    albedo = np.asarray(ds["albedo"].values, dtype=float)
+    if not np.any(np.isfinite(albedo)):
+        raise TableError(f"{path}: the table holds no finite value (NaN-only albedo)")
+    edges = (np.asarray(ds["wavelength_edges"].values, dtype=float)
+             if "wavelength_edges" in ds.variables else None)
+    attrs = ds.attrs
+    phi = float(attrs.get("phi_i_rad", 0.0))
+    if not math.isfinite(phi):
+        raise TableError(f"{path}: attribute phi_i_rad is not finite")
+    size = (float(attrs.get("patch_size_x_m", np.nan)),
+            float(attrs.get("patch_size_y_m", np.nan)))
+    return TableInfo(path=path, theta_i_rad=_readonly(th), source_ratio=_readonly(ratio),
+                     wavelengths_m=_readonly(wl),
+                     wavelength_edges_m=None if edges is None else _readonly(edges),
+                     phi_i_rad=phi, resolution=res,
+                     material=str(attrs.get("material", "")), patch_size_m=size,
+                     surface_file=str(attrs.get("surface_file", "")))
 
 
 # -- the stack --------------------------------------------------------------------------------
@@ -321,11 +328,14 @@ class DiffractiveStack(NamedTuple):
     node ``m = mat_node0[d] + i * nr + j`` (delta data) and, in table ``t``, grid node
     ``k = tab_node0[t] + i * nr + j`` whose ``res x res`` cells are rows
     ``node_cell0[k] + iv * res + iu`` of ``brdf``/``pmf``/``cdf_u`` and whose rows are
-    ``node_row0[k] + iv`` of ``cdf_v``. With ``N`` the number of grid nodes (sum over tables
-    of n_theta n_ratio), ``C = N res^2`` cells and ``n_lambda`` scene bins, the memory is
-    ``C (4 n_lambda + 16) + 8 N res + 40 N`` bytes: a 9 x 16 table at resolution 64 with 16
-    bins is 9 x 16 x 4096 x (64 + 16) B = 47 MB (38 MB of it the BRDF); a geometric material
-    (45 theta nodes, one ratio) at resolution 64 with 16 bins is 15 MB per azimuth table.
+    ``node_row0[k] + iv`` of ``cdf_v``. Grid nodes with identical grids in the tables of one
+    material (the same (i, j), e.g. normal incidence) share their cells and rows: several
+    ``k`` may have the same ``node_cell0[k]``. With ``N`` the number of grid nodes (sum over
+    tables of n_theta n_ratio), ``N' <= N`` the distinct ones, ``C = N' res^2`` cells and
+    ``n_lambda`` scene bins, the memory is ``C (4 n_lambda + 8) + 8 N' res + 40 N`` bytes: a
+    9 x 16 table at resolution 64 with 16 bins is 9 x 16 x 4096 x (64 + 8) B = 42 MB (38 MB of
+    it the BRDF); a geometric material (45 theta nodes, one ratio) at resolution 64 with 16
+    bins is 13 MB per azimuth table.
 
     Attributes
     ----------
@@ -356,17 +366,20 @@ class DiffractiveStack(NamedTuple):
     tab_node0 : (n_tab,) int64
         First grid node of each table.
     node_cell0, node_row0 : (N,) int64
-        First cell (row of ``brdf``) and first row (of ``cdf_v``) of each grid node.
+        First cell (row of ``brdf``) and first row (of ``cdf_v``) of each grid node (shared
+        by identical nodes of one material).
     node_diffuse : (N,) float64
         Mean over the bins of :math:`\\sum f h^2` of the stored grid (hemispherical integral
         of the non-delta part), for the delta probability.
     brdf : (C, n_lambda) float32
         BRDF in 1/sr at the cell centres, NaN replaced by 0, delta split off; 4 n_lambda B/cell.
-    pmf : (C,) float64
-        Probability of each cell in its node's sampling distribution; 8 B/cell.
-    cdf_u : (C,) float64
-        Conditional CDF along u within each row (value at the cell's right edge); 8 B/cell.
-    cdf_v : (N res,) float64
+    pmf : (C,) float32
+        Probability of each cell in its node's sampling distribution, computed from the stored
+        CDFs (``(cdf_v[iv] - cdf_v[iv-1]) (cdf_u[iu] - cdf_u[iu-1])``, so that it is the
+        probability with which :func:`dif_sample` picks the cell); 4 B/cell.
+    cdf_u : (C,) float32
+        Conditional CDF along u within each row (value at the cell's right edge); 4 B/cell.
+    cdf_v : (N' res,) float64
         Marginal CDF over the rows of each node (value at the row's upper edge); 8 B/row.
     """
 
@@ -509,7 +522,24 @@ def _fill_peak(grid: np.ndarray, valid: np.ndarray, uu: np.ndarray, vv: np.ndarr
 
 
 def _load_wave(spec: Any, tables: list[Path], sym: int, wl: np.ndarray, label: str) -> _Material:
-    infos = [load_table_info(p) for p in tables]
+    # every file is opened once: the checks of all tables first, then the data from the same
+    # handles (opening a netCDF file with xarray costs more than reading a small table)
+    opened: list[Any] = []
+    try:
+        infos = []
+        for p in tables:
+            opened.append(_open(Path(p)))
+            infos.append(_info_from_ds(opened[-1], Path(p)))
+        return _load_wave_open(list(zip(opened, infos, strict=True)), sym, wl, label)
+    finally:
+        for ds in opened:
+            ds.close()
+
+
+def _load_wave_open(handles: list[tuple[Any, TableInfo]], sym: int, wl: np.ndarray,
+                    label: str) -> _Material:
+    datasets = {id(info): ds for ds, info in handles}
+    infos = [info for _, info in handles]
     first = infos[0]
     for info in infos[1:]:
         same = (info.resolution == first.resolution
@@ -537,16 +567,13 @@ def _load_wave(spec: Any, tables: list[Path], sym: int, wl: np.ndarray, label: s
     grids = []
     spec_sum = np.zeros((theta.size, wl.size))
     for info, phi in zip(infos, phis, strict=True):
-        ds = _open(info.path)
-        try:
-            brdf = np.asarray(ds["brdf"].transpose("theta_i", "source_ratio", "wavelength",
-                                                   "v", "u").values, dtype=np.float32)
-            aspec = np.asarray(ds["albedo_specular"].transpose("theta_i", "wavelength").values,
-                               dtype=float)
-            albedo = np.asarray(ds["albedo"].transpose("theta_i", "source_ratio",
-                                                       "wavelength").values, dtype=float)
-        finally:
-            ds.close()
+        ds = datasets[id(info)]
+        brdf = np.asarray(ds["brdf"].transpose("theta_i", "source_ratio", "wavelength",
+                                               "v", "u").values, dtype=np.float32)
+        aspec = np.asarray(ds["albedo_specular"].transpose("theta_i", "wavelength").values,
+                           dtype=float)
+        albedo = np.asarray(ds["albedo"].transpose("theta_i", "source_ratio",
+                                                   "wavelength").values, dtype=float)
         finite = np.isfinite(brdf)
         node_ok = finite.any(axis=(2, 3, 4))
         if not node_ok.all():
@@ -557,8 +584,14 @@ def _load_wave(spec: Any, tables: list[Path], sym: int, wl: np.ndarray, label: s
         brdf = np.where(finite, brdf, np.float32(0.0))
         mat = _resample_matrix(info.wavelengths_m, wl, f"{label}: table {info.path}")
         # (nth, nr, nl_tab, res, res) -> (nth, nr, res, res, nl_scene)
-        grid = np.ascontiguousarray(
-            np.tensordot(brdf, mat.astype(np.float32), axes=([2], [1])), dtype=np.float32)
+        nz = mat != 0.0
+        if np.all(nz.sum(axis=1) == 1) and np.all(mat[nz] == 1.0):
+            # the scene's bins are table bins: a selection (what the product gives exactly)
+            grid = np.ascontiguousarray(np.moveaxis(brdf, 2, -1)[..., np.argmax(nz, axis=1)],
+                                        dtype=np.float32)
+        else:
+            grid = np.ascontiguousarray(
+                np.tensordot(brdf, mat.astype(np.float32), axes=([2], [1])), dtype=np.float32)
         aspec_s = np.nan_to_num(aspec) @ mat.T                     # (nth, nl_scene)
         albedo_s = albedo @ mat.T                                  # (nth, nr, nl_scene)
         spec_sum += aspec_s
@@ -595,11 +628,123 @@ def _table_phi(info: TableInfo, sym: int, label: str) -> float:
 
 
 # -- geometric mode ---------------------------------------------------------------------------
+@njit(cache=True)
+def _max_abs(sx, sy, c, s, mode, r, k):  # pragma: no cover - numba
+    """max(|s_x'|, |s_y'|) of slope sample k in rotation r (mode 0) or as it is."""
+    if mode == 0:
+        a = abs(c[r] * sx[k] - s[r] * sy[k])
+        b = abs(s[r] * sx[k] + c[r] * sy[k])
+    else:
+        a = abs(sx[k])
+        b = abs(sy[k])
+    return a if a >= b else b
+
+
+@njit(cache=True)
+def _max_abs_order_stats(sx, sy, c, s, mode, lo, hi):  # pragma: no cover - numba
+    """Order statistics ``lo`` and ``hi`` (0-based ranks, ascending) of max(|s_x'|, |s_y'|)
+    over the samples, rotated by every (c, s) in mode 0, without storing them all: a histogram
+    of the values (a monotone binning) locates the bins that hold the two ranks; only their
+    values are gathered and sorted."""
+    nrot = c.size if mode == 0 else 1
+    n = sx.size
+    top = 0.0
+    for r in range(nrot):
+        for k in range(n):
+            v = _max_abs(sx, sy, c, s, mode, r, k)
+            if v > top:
+                top = v
+    nb = 1 << 16
+    scale = nb / top if top > 0.0 else 0.0
+    counts = np.zeros(nb, np.int64)
+    for r in range(nrot):
+        for k in range(n):
+            counts[min(int(_max_abs(sx, sy, c, s, mode, r, k) * scale), nb - 1)] += 1
+    below = 0
+    b_lo = 0
+    while below + counts[b_lo] <= lo:
+        below += counts[b_lo]
+        b_lo += 1
+    b_hi = b_lo
+    upto = below + counts[b_lo]
+    while upto <= hi:
+        b_hi += 1
+        upto += counts[b_hi]
+    vals = np.empty(upto - below)
+    m = 0
+    for r in range(nrot):
+        for k in range(n):
+            v = _max_abs(sx, sy, c, s, mode, r, k)
+            b = min(int(v * scale), nb - 1)
+            if b >= b_lo and b <= b_hi:
+                vals[m] = v
+                m += 1
+    vals.sort()
+    return vals[lo - below], vals[hi - below]
+
+
+def _quantile_linear(n: int, q: float, order_stat: Any) -> float:
+    """``np.quantile(x, q)`` (method "linear") of n values, given ``order_stat(lo, hi)``
+    returning the sorted values at ranks lo and hi (numpy's index and lerp arithmetic)."""
+    virtual = (n - 1) * np.float64(q)
+    lo = int(np.floor(virtual))
+    hi = min(lo + 1, n - 1)
+    lo = min(max(lo, 0), n - 1)
+    a, b = order_stat(lo, hi)
+    gamma = virtual - np.floor(virtual)
+    diff = b - a
+    return float(b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma)
+
+
+@njit(cache=True)
+def _bin_index(x, edges, nb):  # pragma: no cover - numba
+    """np.histogram's bin of x on ascending ``edges`` (nb bins, last one closed), or -1."""
+    if not (x >= edges[0] and x <= edges[nb]):
+        return -1
+    if x == edges[nb]:
+        return nb - 1
+    k = int((x - edges[0]) / (edges[1] - edges[0]))
+    k = min(max(k, 0), nb - 1)
+    while k > 0 and x < edges[k]:
+        k -= 1
+    while k < nb - 1 and x >= edges[k + 1]:
+        k += 1
+    return k
+
+
+@njit(cache=True)
+def _slope_hist(sx, sy, c, s, mode, edges, hist):  # pragma: no cover - numba
+    """hist[iy, ix] += 1 per symmetrised slope sample, binned as np.histogram2d does
+    (searchsorted on the edges, values on the last edge in the last bin)."""
+    nb = hist.shape[0]
+    n = sx.size
+    nrot = c.size if mode == 0 else 1
+    nref = 4 if mode == 1 else 1
+    for r in range(nrot):
+        for q in range(nref):
+            fx = -1.0 if (q == 1 or q == 3) else 1.0
+            fy = -1.0 if q >= 2 else 1.0
+            for k in range(n):
+                if mode == 0:
+                    x = c[r] * sx[k] - s[r] * sy[k]
+                    y = s[r] * sx[k] + c[r] * sy[k]
+                else:
+                    x = fx * sx[k]
+                    y = fy * sy[k]
+                ix = _bin_index(x, edges, nb)
+                if ix < 0:
+                    continue
+                iy = _bin_index(y, edges, nb)
+                if iy >= 0:
+                    hist[iy, ix] += 1.0
+
+
 def _slope_pdf(hm: Any, sym: int) -> tuple[np.ndarray, float, float]:
     """Histogram density P(s_x, s_y) of the map's slopes (unit integral over the plane).
 
     Returns the density on bin centres ``[-s_max + (k + 1/2) ds]`` (index [iy, ix]), s_max and
-    ds. Slopes from central differences (interior points, NaN-free pairs only).
+    ds. Slopes from central differences (interior points, NaN-free pairs only). The
+    symmetrised samples (16 rotations or 4 reflections) are binned on the fly, never stored.
     """
     h = np.asarray(hm.heights_m, dtype=float)
     if h.shape[0] < 3 or h.shape[1] < 3:
@@ -607,22 +752,26 @@ def _slope_pdf(hm: Any, sym: int) -> tuple[np.ndarray, float, float]:
     sx = (h[1:-1, 2:] - h[1:-1, :-2]) / (2 * hm.pitch_x_m)
     sy = (h[2:, 1:-1] - h[:-2, 1:-1]) / (2 * hm.pitch_y_m)
     ok = np.isfinite(sx) & np.isfinite(sy)
-    sx, sy = sx[ok], sy[ok]
+    sx, sy = np.ascontiguousarray(sx[ok]), np.ascontiguousarray(sy[ok])
     if sx.size < 16:
         raise ScatterkitValueError("the height map has fewer than 16 valid slope samples")
-    if sym == 0:  # isotropic: 16 rotations
-        ang = np.arange(16) * (2 * math.pi / 16)
-        c, s = np.cos(ang)[:, None], np.sin(ang)[:, None]
-        sx, sy = (c * sx - s * sy).ravel(), (s * sx + c * sy).ravel()
-    elif sym == 1:  # mirror: the four reflections
-        sx = np.concatenate([sx, -sx, sx, -sx])
-        sy = np.concatenate([sy, sy, -sy, -sy])
-    n_total = sx.size
-    s_max = 1.1 * float(np.quantile(np.maximum(np.abs(sx), np.abs(sy)), 0.999))
+    ang = np.arange(16) * (2 * math.pi / 16)
+    c, s = np.cos(ang), np.sin(ang)
+    n_total = sx.size * (16 if sym == 0 else 4 if sym == 1 else 1)
+    # np.quantile of max(|s_x|, |s_y|) over the symmetrised samples; the reflections leave
+    # it unchanged, so each value of the mirror case counts 4 times (rank k -> value k // 4)
+    rep = 4 if sym == 1 else 1
+
+    def order_stat(lo: int, hi: int) -> tuple[float, float]:
+        return _max_abs_order_stats(sx, sy, c, s, 0 if sym == 0 else 1, lo // rep, hi // rep)
+
+    s_max = 1.1 * _quantile_linear(n_total, 0.999, order_stat)
     s_max = max(s_max, 1e-6)
     n_bins = int(np.clip(round(math.sqrt(n_total) / 4), 24, 128))
     ds = 2 * s_max / n_bins
-    hist, _, _ = np.histogram2d(sy, sx, bins=n_bins, range=[[-s_max, s_max], [-s_max, s_max]])
+    edges = np.linspace(-s_max, s_max, n_bins + 1)  # as np.histogram2d makes them
+    hist = np.zeros((n_bins, n_bins))
+    _slope_hist(sx, sy, c, s, sym, edges, hist)
     k = np.array([0.25, 0.5, 0.25])  # smoothed by one bin
     hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 0, hist)
     hist = np.apply_along_axis(lambda r: np.convolve(r, k, mode="same"), 1, hist)
@@ -642,40 +791,108 @@ def _fresnel_lookup(conductor: str, wl: np.ndarray) -> tuple[np.ndarray, np.ndar
     return cos_grid, fresnel_reflectance(theta[:, None], eps[None, :])
 
 
-def _geometric_grid(pdf: np.ndarray, s_max: float, ds: float, theta: float, phi: float,
-                    res: int, fres: tuple[np.ndarray, np.ndarray], sub: int = 4) -> np.ndarray:
-    """Cell averages of the slope-distribution BRDF for one incidence: (res, res, nl)."""
-    from scipy.ndimage import map_coordinates
+@njit(cache=True)
+def _pdf_bilinear(pdf, cy, cx):  # pragma: no cover - numba
+    """scipy.ndimage.map_coordinates(pdf, [[cy], [cx]], order=1, mode="constant", cval=0)."""
+    ny, nx = pdf.shape
+    if not (cy >= 0.0 and cy <= ny - 1 and cx >= 0.0 and cx <= nx - 1):
+        return 0.0
+    iy = min(int(cy), ny - 2) if ny > 1 else 0
+    ix = min(int(cx), nx - 2) if nx > 1 else 0
+    ty = cy - iy
+    tx = cx - ix
+    iy1 = min(iy + 1, ny - 1)
+    ix1 = min(ix + 1, nx - 1)
+    return ((1.0 - ty) * ((1.0 - tx) * pdf[iy, ix] + tx * pdf[iy, ix1])
+            + ty * ((1.0 - tx) * pdf[iy1, ix] + tx * pdf[iy1, ix1]))
 
-    cos_grid, fvals = fres
+
+@njit(cache=True, parallel=True)
+def _geometric_cells(pdf, s_max, ds, cos_i, wix, wiy, edges, off, cos_grid, fvals,
+                     out):  # pragma: no cover - numba
+    """Cell averages of the slope-distribution BRDF, out[t, iv, iu, q] (float32), for the
+    incidences (cos_i[t], wix[t], wiy[t]) over sub x sub samples per cell (``off``).
+
+    F(cos theta_d) is np.interp of ``fvals`` on the uniform ``cos_grid`` (same formula)."""
+    nth = cos_i.size
+    res = edges.size
+    sub = off.size
     nl = fvals.shape[1]
+    ng = cos_grid.size
+    gstep = (cos_grid[ng - 1] - cos_grid[0]) / (ng - 1)
+    inv_n = 1.0 / (sub * sub)
+    for job in prange(nth * res):
+        t = job // res
+        iv = job % res
+        ci = cos_i[t]
+        wx = wix[t]
+        wy = wiy[t]
+        acc = np.zeros(nl)
+        for iu in range(res):
+            for q in range(nl):
+                acc[q] = 0.0
+            for sv in range(sub):
+                ey = edges[iv] + off[sv]
+                for su in range(sub):
+                    ex = edges[iu] + off[su]
+                    r2 = ex * ex + ey * ey
+                    if not r2 < 1.0:
+                        continue
+                    ez = math.sqrt(max(1.0 - r2, 0.0))
+                    hx = ex + wx
+                    hy = ey + wy
+                    hz = ez + ci
+                    norm = math.sqrt(hx * hx + hy * hy + hz * hz)
+                    hx = hx / norm
+                    hy = hy / norm
+                    hz = hz / norm
+                    if not hz > 1e-9:
+                        continue
+                    cos_d = min(max(wx * hx + wy * hy + ci * hz, 0.0), 1.0)
+                    slope_x = -hx / hz
+                    slope_y = -hy / hz
+                    p = _pdf_bilinear(pdf, (slope_y + s_max) / ds - 0.5,
+                                      (slope_x + s_max) / ds - 0.5)
+                    if p == 0.0:
+                        continue
+                    base = p / (4.0 * ci * max(ez, 1e-12) * hz ** 4.0)
+                    # np.interp: xp[j] <= x < xp[j + 1], the end node and exact nodes as is
+                    j = min(max(int((cos_d - cos_grid[0]) / gstep), 0), ng - 1)
+                    while j > 0 and cos_grid[j] > cos_d:
+                        j -= 1
+                    while j < ng - 1 and cos_grid[j + 1] <= cos_d:
+                        j += 1
+                    if j == ng - 1 or cos_grid[j] == cos_d:
+                        for q in range(nl):
+                            acc[q] += base * fvals[j, q]
+                    else:
+                        dx = cos_d - cos_grid[j]
+                        span = cos_grid[j + 1] - cos_grid[j]
+                        for q in range(nl):
+                            slope = (fvals[j + 1, q] - fvals[j, q]) / span
+                            acc[q] += base * (slope * dx + fvals[j, q])
+            for q in range(nl):
+                out[t, iv, iu, q] = np.float32(acc[q] * inv_n)
+
+
+def _geometric_grids(pdf: np.ndarray, s_max: float, ds: float, theta: np.ndarray, phi: float,
+                     res: int, fres: tuple[np.ndarray, np.ndarray],
+                     sub: int = 4) -> np.ndarray:
+    """Cell averages of the slope-distribution BRDF for the incidences ``theta`` at azimuth
+    ``phi``: (n_theta, res, res, nl) float32, each cell the mean over sub x sub samples."""
+    cos_grid, fvals = fres
     cell = 2.0 / res
     off = (np.arange(sub) + 0.5) / sub * cell
     edges = -1.0 + np.arange(res) * cell
-    ex = (edges[None, :, None, None] + off[None, None, None, :])       # [., iu, ., su]
-    ey = (edges[:, None, None, None] + off[None, None, :, None])       # [iv, ., sv, .]
-    ex, ey = np.broadcast_arrays(ex, ey)
-    ex, ey = ex.reshape(-1), ey.reshape(-1)
-    r2 = ex * ex + ey * ey
-    ok = r2 < 1.0
-    out = np.zeros((ex.size, nl))
-    ci = math.cos(theta)
-    wix, wiy = math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi)
-    ez = np.sqrt(np.clip(1.0 - r2[ok], 0.0, None))
-    hx, hy, hz = ex[ok] + wix, ey[ok] + wiy, ez + ci
-    norm = np.sqrt(hx * hx + hy * hy + hz * hz)
-    hx, hy, hz = hx / norm, hy / norm, hz / norm
-    cos_d = np.clip(wix * hx + wiy * hy + ci * hz, 0.0, 1.0)
-    good = hz > 1e-9
-    slope_x = np.where(good, -hx / np.where(good, hz, 1.0), 1e9)
-    slope_y = np.where(good, -hy / np.where(good, hz, 1.0), 1e9)
-    coords = np.stack([(slope_y + s_max) / ds - 0.5, (slope_x + s_max) / ds - 0.5])
-    p = map_coordinates(pdf, coords, order=1, mode="constant", cval=0.0)
-    base = np.where(good, p / (4.0 * ci * np.maximum(ez, 1e-12) * hz**4), 0.0)
-    for il in range(nl):
-        out[ok, il] = base * np.interp(cos_d, cos_grid, fvals[:, il])
-    out = out.reshape(res, res, sub, sub, nl).mean(axis=(2, 3))
-    return out.astype(np.float32)
+    theta = [float(t) for t in np.atleast_1d(theta)]
+    cos_i = np.array([math.cos(t) for t in theta])
+    wix = np.array([math.sin(t) * math.cos(phi) for t in theta])
+    wiy = np.array([math.sin(t) * math.sin(phi) for t in theta])
+    out = np.empty((len(theta), res, res, fvals.shape[1]), np.float32)
+    _geometric_cells(np.ascontiguousarray(pdf, dtype=np.float64), float(s_max), float(ds),
+                     cos_i, wix, wiy, edges, off, np.ascontiguousarray(cos_grid, np.float64),
+                     np.ascontiguousarray(fvals, np.float64), out)
+    return out
 
 
 def _load_geometric(spec: Any, tables: list[Path], sym: int, wl: np.ndarray,
@@ -706,44 +923,106 @@ def _load_geometric(spec: Any, tables: list[Path], sym: int, wl: np.ndarray,
     fres = _fresnel_lookup(str(conductor), wl)
     theta = np.radians(np.asarray(GEOMETRIC_THETA_DEG))
     phis = {0: [0.0], 1: [0.0, math.pi / 2], 2: [k * math.pi / 2 for k in range(4)]}[sym]
-    grids = []
-    for phi in phis:
-        g = np.stack([_geometric_grid(pdf, s_max, ds, float(t), phi, res, fres)
-                      for t in theta])
-        grids.append(np.ascontiguousarray(g[:, None]))            # one ratio node
+    grids = [_geometric_grids(pdf, s_max, ds, theta, phi, res, fres)[:, None]  # one ratio
+             for phi in phis]
     return _Material(mode=1, symmetry=sym, res=res, theta=theta, ratio=np.array([0.0]),
                      phis=phis, grids=grids, delta=np.zeros((theta.size, 1), bool),
                      spec=np.zeros((theta.size, 1, wl.size)))
 
 
 # -- sampling tables --------------------------------------------------------------------------
+@njit(cache=True)
+def _node_tables(grid, inside, pmf, cdf_u, cdf_v):  # pragma: no cover - numba
+    """Sampling tables of one node from its (res * res, nl) grid, written in place.
+
+    Cell weights q = (m + box_3x3 m) / 2 with m the mean over bins (the inside of the unit
+    disk where the node is empty), normalised; ``cdf_v`` (res,) float64 is the marginal CDF
+    over the rows, ``cdf_u`` (res * res,) the conditional CDF along u within each row (as
+    stored: float32) and ``pmf`` (res * res,) the probability with which :func:`dif_sample`
+    then picks each cell, ``(cdf_v[iv] - cdf_v[iv-1]) (cdf_u[iu] - cdf_u[iu-1])`` from the
+    stored values, so that :func:`dif_pdf` is exactly the sampled density. Returns the mean
+    over bins of ``sum m`` (times h^2: the hemispherical integral of the grid).
+    """
+    res = inside.shape[0]
+    nl = grid.shape[1]
+    m = np.zeros((res, res))
+    tot_m = 0.0
+    for iv in range(res):
+        for iu in range(res):
+            s = 0.0
+            for q in range(nl):
+                s += grid[iv * res + iu, q]
+            m[iv, iu] = s / nl
+            tot_m += m[iv, iu]
+    qq = np.zeros((res, res))
+    total = 0.0
+    for iv in range(res):
+        for iu in range(res):
+            b = 0.0
+            for jv in range(max(iv - 1, 0), min(iv + 2, res)):
+                for ju in range(max(iu - 1, 0), min(iu + 2, res)):
+                    b += m[jv, ju]
+            qq[iv, iu] = 0.5 * m[iv, iu] + 0.5 * (b / 9.0)
+            total += qq[iv, iu]
+    if not total > 0.0:
+        total = 0.0
+        for iv in range(res):
+            for iu in range(res):
+                qq[iv, iu] = 1.0 if inside[iv, iu] else 0.0
+                total += qq[iv, iu]
+    rows = np.zeros(res)
+    for iv in range(res):
+        s = 0.0
+        for iu in range(res):
+            s += qq[iv, iu] / total
+        rows[iv] = s
+    acc = 0.0
+    for iv in range(res):
+        acc += rows[iv]
+        cdf_v[iv] = acc
+    for iv in range(res):
+        cdf_v[iv] /= acc
+    cdf_v[res - 1] = 1.0
+    for iv in range(res):
+        dv = cdf_v[iv] - (cdf_v[iv - 1] if iv > 0 else 0.0)
+        row = iv * res
+        acc = 0.0
+        prev = 0.0
+        for iu in range(res):
+            acc += qq[iv, iu] / total
+            if iu == res - 1:
+                c = 1.0
+            elif rows[iv] > 0.0:
+                c = acc / rows[iv]
+            else:
+                c = (iu + 1.0) / res
+            cdf_u[row + iu] = c
+            cur = np.float64(cdf_u[row + iu])  # the stored (rounded) value
+            pmf[row + iu] = dv * (cur - prev)
+            prev = cur
+    return tot_m * (2.0 / res) ** 2
+
+
 def _sampling_tables(grid: np.ndarray, inside: np.ndarray) -> tuple[np.ndarray, ...]:
     """pmf, conditional u-CDF, marginal v-CDF and hemispherical integral of each node.
 
-    ``grid`` (nth, nr, res, res, nl). Returns pmf (nth, nr, res, res), cdf_u (same),
-    cdf_v (nth, nr, res) and diffuse (nth, nr) = mean over bins of sum f h^2.
+    ``grid`` (nth, nr, res, res, nl). Returns pmf (nth, nr, res, res) float32, cdf_u (same),
+    cdf_v (nth, nr, res) float64 and diffuse (nth, nr) = mean over bins of sum f h^2
+    (:func:`_node_tables` per node).
     """
-    res = grid.shape[2]
-    m = grid.astype(np.float64).mean(axis=-1)
-    pad = np.pad(m, [(0, 0), (0, 0), (1, 1), (1, 1)])
-    box = sum(pad[:, :, 1 + dy:1 + dy + res, 1 + dx:1 + dx + res]
-              for dy in (-1, 0, 1) for dx in (-1, 0, 1)) / 9.0
-    q = 0.5 * m + 0.5 * box
-    total = q.sum(axis=(2, 3), keepdims=True)
-    empty = total[..., 0, 0] <= 0
-    q = np.where(empty[..., None, None], inside.astype(float), q)
-    pmf = q / q.sum(axis=(2, 3), keepdims=True)
-    rows = pmf.sum(axis=3)                                          # (nth, nr, res)
-    cdf_v = np.cumsum(rows, axis=2)
-    cdf_v /= cdf_v[..., -1:]
-    cdf_v[..., -1] = 1.0
-    csum = np.cumsum(pmf, axis=3)
-    uniform = np.broadcast_to((np.arange(res) + 1.0) / res, csum.shape)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cdf_u = np.where(rows[..., None] > 0, csum / rows[..., None], uniform)
-    cdf_u[..., -1] = 1.0
-    diffuse = m.sum(axis=(2, 3)) * (2.0 / res) ** 2
-    return pmf, cdf_u, cdf_v, diffuse
+    nth, nr, res = grid.shape[:3]
+    nl = grid.shape[-1]
+    pmf = np.empty((nth, nr, res * res), np.float32)
+    cdf_u = np.empty((nth, nr, res * res), np.float32)
+    cdf_v = np.empty((nth, nr, res))
+    diffuse = np.empty((nth, nr))
+    ins = np.ascontiguousarray(inside, dtype=np.bool_)
+    for i in range(nth):
+        for j in range(nr):
+            node = np.ascontiguousarray(grid[i, j], dtype=np.float32).reshape(res * res, nl)
+            diffuse[i, j] = _node_tables(node, ins, pmf[i, j], cdf_u[i, j], cdf_v[i, j])
+    return (pmf.reshape(nth, nr, res, res), cdf_u.reshape(nth, nr, res, res), cdf_v,
+            diffuse)
 
 
 def _attr(spec: Any, name: str, default: Any = None) -> Any:
@@ -818,8 +1097,12 @@ def _assemble(mats: list[_Material], wl: np.ndarray) -> DiffractiveStack:
     mat_node0 = np.zeros(n_mat, i64)
     thetas, ratios, deltas, specs = [], [], [], []
     tab_phi, tab_node0 = [], []
-    node_cell0, node_row0, node_diff = [], [], []
-    brdfs, pmfs, cdfus, cdfvs = [], [], [], []
+    # layout: every grid node gets its cells, except that a node equal to the same (theta,
+    # ratio) node of an earlier azimuth table of its material (e.g. normal incidence) shares
+    # that node's cells and rows -- the kernels only go through node_cell0 / node_row0
+    owner: list[tuple[int, int, int, int, int]] = []   # per grid node: (d, t, i, j, first)
+    cell0: list[int] = []
+    row0: list[int] = []
     n_th = n_r = n_mnode = n_tab = n_node = n_cell = n_row = 0
     for d, m in enumerate(mats):
         nth, nr, res = m.theta.size, m.ratio.size, m.res
@@ -835,24 +1118,48 @@ def _assemble(mats: list[_Material], wl: np.ndarray) -> DiffractiveStack:
         n_th += nth
         n_r += nr
         n_mnode += nth * nr
-        uu, vv = _cell_centres(res)
-        inside = uu * uu + vv * vv < 1.0
-        for phi, grid in zip(m.phis, m.grids, strict=True):
+        first_node = n_node
+        for t, (phi, grid) in enumerate(zip(m.phis, m.grids, strict=True)):
             tab_phi.append(phi)
             tab_node0.append(n_node)
-            pmf, cdf_u, cdf_v, diffuse = _sampling_tables(grid, inside)
-            k = nth * nr
-            node_cell0.append(n_cell + np.arange(k, dtype=i64) * res * res)
-            node_row0.append(n_row + np.arange(k, dtype=i64) * res)
-            node_diff.append(diffuse.reshape(-1))
-            brdfs.append(grid.reshape(-1, nl))
-            pmfs.append(pmf.reshape(-1))
-            cdfus.append(cdf_u.reshape(-1))
-            cdfvs.append(cdf_v.reshape(-1))
+            for i in range(nth):
+                for j in range(nr):
+                    same = -1
+                    for t2 in range(t):
+                        if np.array_equal(grid[i, j], m.grids[t2][i, j]):
+                            same = first_node + (t2 * nth + i) * nr + j
+                            break
+                    if same >= 0:
+                        owner.append((d, t, i, j, same))
+                        cell0.append(cell0[same])
+                        row0.append(row0[same])
+                    else:
+                        owner.append((d, t, i, j, -1))
+                        cell0.append(n_cell)
+                        row0.append(n_row)
+                        n_cell += res * res
+                        n_row += res
+                    n_node += 1
             n_tab += 1
-            n_node += k
-            n_cell += k * res * res
-            n_row += k * res
+
+    brdf = np.empty((n_cell, nl), np.float32)
+    pmf = np.empty(n_cell, np.float32)
+    cdf_u = np.empty(n_cell, np.float32)
+    cdf_v = np.empty(n_row, f64)
+    node_diff = np.empty(n_node, f64)
+    insides: dict[int, np.ndarray] = {}
+    for k, (d, t, i, j, same) in enumerate(owner):
+        if same >= 0:
+            node_diff[k] = node_diff[same]
+            continue
+        res = mats[d].res
+        if res not in insides:
+            uu, vv = _cell_centres(res)
+            insides[res] = np.ascontiguousarray(uu * uu + vv * vv < 1.0)
+        c0, r0, nc = cell0[k], row0[k], res * res
+        brdf[c0:c0 + nc] = mats[d].grids[t][i, j].reshape(nc, nl)
+        node_diff[k] = _node_tables(brdf[c0:c0 + nc], insides[res], pmf[c0:c0 + nc],
+                                    cdf_u[c0:c0 + nc], cdf_v[r0:r0 + res])
 
     def cat(parts: list[np.ndarray], dtype: Any, shape: tuple[int, ...] = (0,)) -> np.ndarray:
         if not parts:
@@ -871,10 +1178,9 @@ def _assemble(mats: list[_Material], wl: np.ndarray) -> DiffractiveStack:
         node_delta=cat(deltas, np.uint8), spec=spec,
         spec_mean=np.ascontiguousarray(spec.mean(axis=1) if nl else np.zeros(len(spec))),
         tab_phi=phis, tab_cos=np.cos(phis), tab_sin=np.sin(phis),
-        tab_node0=np.asarray(tab_node0, i64), node_cell0=cat(node_cell0, i64),
-        node_row0=cat(node_row0, i64), node_diffuse=cat(node_diff, f64),
-        brdf=cat(brdfs, np.float32, (0, nl)), pmf=cat(pmfs, f64), cdf_u=cat(cdfus, f64),
-        cdf_v=cat(cdfvs, f64),
+        tab_node0=np.asarray(tab_node0, i64), node_cell0=np.asarray(cell0, i64),
+        node_row0=np.asarray(row0, i64), node_diffuse=node_diff,
+        brdf=brdf, pmf=pmf, cdf_u=cdf_u, cdf_v=cdf_v,
     )
 
 
