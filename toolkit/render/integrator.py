@@ -16,10 +16,14 @@ state gives at every vertex:
   on (the scattered beam keeps the source's size and the distance travelled).
 
 Every non-specular surface vertex is connected to the pinhole camera (light tracing with
-camera connections). Light that reaches the camera only through smooth surfaces (the
-emitters seen directly or in mirrors and glass, and the coherent specular part of diffractive
-surfaces whose peak is narrower than their table) is gathered by a second, camera-side
-kernel, :func:`camera_pass`; the two estimators count disjoint sets of paths.
+camera connections, :func:`trace_light`). The camera-side kernel :func:`camera_pass` takes
+the paths whose coherence state needs no tracing from the source: the direct lighting of the
+first diffuse or diffractive surface a camera ray reaches through smooth surfaces (sampling
+the source's cone; a wave-mode table is looked up at the source centre and rho/s), and the
+emitters seen directly or through smooth surfaces; :func:`glint_pass` draws the mirror images
+of the sources in flat smooth objects inside their cone. Light tracing skips exactly the
+connections these cover (the first vertex of a path reached straight from a source), so the
+estimators count disjoint sets of paths.
 
 Array conventions: lengths in metres, flux per wavelength bin in relative units (see
 :mod:`scatterkit.render.film`), films are ``(slot, row, column, wavelength)`` float32.
