@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job on built-in example data: make a polished and a scratched surface, describe them,
-# and compute their coherence-dependent BRDF lobes under a small lamp (rho = 8 mm at 30 cm).
+# compute their coherence-dependent BRDF lobes under a small lamp (rho = 8 mm at 30 cm), and
+# render a small classical scene with the path tracer.
 # Usage: bash examples/quickstart.sh [OUTPUT_DIR]   (default: out/)
 set -euo pipefail
 out="${1:-out}"
@@ -17,4 +18,8 @@ scatterkit synth scratched --shape 512 --pitch 0.1um --depth 80nm --width 1.5um 
 scatterkit brdf "$out/scratched.sdf" --source-radius 8mm --source-distance 10cm --theta-i 30 \
     --material aluminium --resolution 128 -o "$out/scratched_lobe.nc" \
     --plot "$out/scratched_lobe.png"
+
+# a classical validation scene with the coherence-tracking path tracer (examples/render/ has
+# the Fig. 8 and Fig. 1 scenes; they need `python examples/render/make_assets.py` first)
+scatterkit render "$(dirname "$0")/render/classic.toml" -o "$out/classic.exr" --spp 16
 echo "results in $out/"
