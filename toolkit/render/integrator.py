@@ -563,7 +563,9 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
     dif_cos = 0.0
     dif_len = 0.0       # path length since that vertex
     first_glint = False  # vertex 0 reflected the ray in a plane whose images glint_pass draws
-    for v in range(max_depth):
+    # v smooth vertices before an emitter make a path of v surface vertices, as many as a
+    # light path may have (max_depth); a surface found after max_depth of them ends the ray
+    for v in range(max_depth + 1):
         t, kind, prim, b1, b2 = intersect(g, ox, oy, oz, dx, dy, dz, 0.0, np.inf)
         if kind < 0:
             return
@@ -588,6 +590,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
                     beta[j] *= tmp[j]
             for j in range(nl):
                 out[j] += beta[j] * a.src_radiance[k, j]
+            return
+        if v == max_depth:
             return
         nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
         front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0

@@ -54,18 +54,30 @@ scatterkit's ``max_depth`` counts the surface vertices of a light path (source, 
 ``max_depth`` reflections or refractions, then the camera). Mitsuba's ``max_depth`` counts
 segments: 1 renders emitters seen directly, 2 adds single-bounce light, so a path with
 :math:`k` surface vertices has Mitsuba depth :math:`k + 1`. The default is therefore
-``scene.settings.max_depth + 1``. (scatterkit's camera-side pass, which gathers emitters seen
-through mirrors and glass, allows at most ``max_depth - 1`` smooth vertices before the emitter,
-one fewer than its light paths; that only matters for emitters seen through ``max_depth``
-smooth vertices.) Both renderers terminate paths by Russian roulette, which is unbiased.
+``scene.settings.max_depth + 1`` (checked: scatterkit at ``max_depth`` 1, 2, 3 matches Mitsuba
+at 2, 3, 4 to 0.3 %, and differs from Mitsuba at 1, 2, 3 or 3, 4, 5 by 2-40 %). scatterkit's
+camera-side pass, which gathers emitters seen through mirrors and glass, stops one vertex
+earlier (at most ``max_depth - 1`` smooth vertices before the emitter, i.e. Mitsuba's
+``max_depth``); that matters only for emitters seen through about ``max_depth`` smooth
+vertices, which carry a negligible share of the light at the usual depths. Both renderers
+terminate paths by Russian roulette, which is unbiased.
 
 What cannot be compared
 -----------------------
 scatterkit traces light from the sources and connects diffuse vertices to the camera; its
-camera-side pass gathers only *emitters* seen through smooth surfaces. A diffuse surface seen
-in a mirror or through glass (camera - specular - diffuse paths) is therefore dark in
-scatterkit and lit in Mitsuba. Compare only pixels whose camera rays first meet a diffuse
-surface (:func:`primary_hit_mask`).
+camera-side pass follows camera rays through smooth surfaces only and gathers the emitters it
+reaches and (with ``direct = "camera"``, the default) the direct lighting of the first diffuse
+surface. A diffuse surface seen in a mirror or through glass therefore lacks its indirect
+lighting in scatterkit (and all of its lighting with ``direct = "light"``), while Mitsuba
+renders it fully. Compare only pixels whose camera rays first meet a diffuse surface
+(:func:`primary_hit_mask`), or make every diffuse albedo 0 to compare only the emitters the
+camera pass gathers.
+
+Mitsuba's path tracer finds light that reaches a diffuse surface through glass (caustics) only
+when a BSDF sample happens to hit the source through the glass, so in such scenes its pixel
+values are heavy-tailed at affordable sample counts; its particle tracer (``integrator =
+"ptracer"``), which is the same estimator as scatterkit's light pass, is the better reference
+there.
 """
 
 from __future__ import annotations
@@ -81,7 +93,7 @@ from numba import njit
 from ..errors import ScatterkitValueError
 from .geometry import intersect, object_index
 
-__all__ = ["load_mitsuba", "primary_hit_mask", "render_mitsuba", "to_mitsuba_dict"]
+__all__ = ["load_mitsuba", "luminance", "primary_hit_mask", "render_mitsuba", "to_mitsuba_dict"]
 
 #: Wavelength at which a metal's index is taken in RGB variants (m).
 RGB_CONDUCTOR_WAVELENGTH_M = 550e-9
@@ -294,7 +306,7 @@ def _mesh_file(obj: Any) -> Path:
     except Exception as exc:  # any reader failure is a defect of the input
         raise ScatterkitValueError(f"cannot read the mesh {path}: {exc}") from exc
     out = Path(tempfile.mkdtemp(prefix="scatterkit_mitsuba_")) / (path.stem + ".ply")
-    mesh.export(out)
+    mesh.export(out, encoding="binary", include_attributes=False)
     return out
 
 
@@ -305,6 +317,7 @@ def to_mitsuba_dict(
     variant: str = "scalar_rgb",
     spp: int | None = None,
     max_depth: int | None = None,
+    integrator: str = "path",
 ) -> dict:
     """Mitsuba 3 scene dictionary of a classical scatterkit scene.
 
@@ -321,6 +334,10 @@ def to_mitsuba_dict(
     max_depth : int, optional
         Mitsuba's ``max_depth`` (segments); default ``scene.settings.max_depth + 1``, the
         same set of paths as scatterkit's (see the module docstring).
+    integrator : str
+        ``"path"`` (Mitsuba's unidirectional path tracer, the default) or ``"ptracer"`` (its
+        particle tracer: light paths from the emitters connected to the camera, the same
+        estimator as scatterkit's light pass; its ``spp`` counts light paths per pixel).
 
     Returns
     -------
@@ -341,6 +358,8 @@ def to_mitsuba_dict(
     st = scene.settings
     spp = int(st.spp if spp is None else spp)
     depth = int(st.max_depth + 1 if max_depth is None else max_depth)
+    if integrator not in ("path", "ptracer"):
+        raise ScatterkitValueError(f'integrator must be "path" or "ptracer", got {integrator!r}')
     if spp < 1 or depth < 1:
         raise ScatterkitValueError(f"spp and max_depth must be >= 1, got {spp}, {depth}")
     if not scene.sources:
@@ -349,7 +368,7 @@ def to_mitsuba_dict(
     cam = scene.camera
     out: dict[str, Any] = {
         "type": "scene",
-        "integrator": {"type": "path", "max_depth": depth, "hide_emitters": False},
+        "integrator": {"type": integrator, "max_depth": depth, "hide_emitters": False},
         "sensor": {
             "type": "perspective",
             "fov_axis": "x",
@@ -414,10 +433,12 @@ def load_mitsuba(
     variant: str = "scalar_rgb",
     spp: int | None = None,
     max_depth: int | None = None,
+    integrator: str = "path",
 ) -> Any:
     """``mitsuba.load_dict(to_mitsuba_dict(...))``: a loaded Mitsuba scene to render often."""
     mi = _mi(variant)
-    return mi.load_dict(to_mitsuba_dict(scene, variant=variant, spp=spp, max_depth=max_depth))
+    return mi.load_dict(to_mitsuba_dict(scene, variant=variant, spp=spp, max_depth=max_depth,
+                                        integrator=integrator))
 
 
 def render_mitsuba(
@@ -427,6 +448,7 @@ def render_mitsuba(
     variant: str = "scalar_rgb",
     *,
     max_depth: int | None = None,
+    integrator: str = "path",
 ) -> np.ndarray:
     """Render a classical scatterkit scene with Mitsuba 3.
 
@@ -444,6 +466,8 @@ def render_mitsuba(
         Mitsuba variant, e.g. ``"scalar_rgb"``, ``"llvm_ad_rgb"``, ``"scalar_spectral"``.
     max_depth : int, optional
         Mitsuba's path depth (default scatterkit's ``max_depth + 1``).
+    integrator : str
+        ``"path"`` or ``"ptracer"`` (:func:`to_mitsuba_dict`).
 
     Returns
     -------
@@ -452,7 +476,8 @@ def render_mitsuba(
     """
     mi = _mi(variant)
     if not isinstance(scene, mi.Scene):
-        scene = load_mitsuba(scene, variant=variant, spp=spp, max_depth=max_depth)
+        scene = load_mitsuba(scene, variant=variant, spp=spp, max_depth=max_depth,
+                             integrator=integrator)
     kw = {} if spp is None else {"spp": int(spp)}
     img = mi.render(scene, seed=int(seed), **kw)
     return np.array(img, dtype=np.float64)[..., :3]
@@ -463,9 +488,9 @@ def primary_hit_mask(scene: Any, *, samples: int = 4) -> np.ndarray:
 
     A ``samples x samples`` grid of rays per pixel (covering the pixel, edges included) is
     traced with scatterkit's own geometry; a pixel is ``False`` when any ray first meets a
-    conductor, a dielectric or a source. Those pixels see emitters or diffuse surfaces through
-    smooth surfaces (or the source itself), which the two renderers gather differently (see the
-    module docstring).
+    conductor, a dielectric, a diffractive surface or a source. Those pixels see emitters or
+    diffuse surfaces through smooth surfaces (or the source itself), which the two renderers
+    gather differently (see the module docstring).
 
     Parameters
     ----------
@@ -487,6 +512,14 @@ def primary_hit_mask(scene: Any, *, samples: int = 4) -> np.ndarray:
         raise ScatterkitValueError(f"samples must be >= 2, got {samples}")
     return _first_hit_diffuse(prep.geometry, a.obj_mat, a.mat_type, a.cam, prep.width,
                               prep.height, int(samples), DIFFUSE)
+
+
+def luminance(rgb: Any) -> np.ndarray:
+    """:math:`Y` of linear sRGB (..., 3): the middle row of sRGB's RGB-to-XYZ matrix."""
+    from colour.models import RGB_COLOURSPACE_sRGB
+
+    row = np.asarray(RGB_COLOURSPACE_sRGB.matrix_RGB_to_XYZ, dtype=np.float64)[1]
+    return np.asarray(rgb, dtype=np.float64) @ row
 
 
 @njit(cache=True)
