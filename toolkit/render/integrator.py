@@ -225,6 +225,33 @@ def _move_centre(cvx, cvy, cvz, px, py, pz, ox, oy, oz):
 
 
 @njit(cache=True, error_model="numpy")
+def _oriented_normals(g, kind, prim, b1, b2, px, py, pz, dx, dy, dz):
+    """(front, shading normal, geometric normal) at a hit, both normals facing the ray's origin.
+
+    ``front`` is whether the ray arrived on the side the stored geometric normal points to.
+    """
+    nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
+    front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
+    if not front:
+        ngx, ngy, ngz = -ngx, -ngy, -ngz
+    if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
+        nsx, nsy, nsz = -nsx, -nsy, -nsz
+    return front, nsx, nsy, nsz, ngx, ngy, ngz
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_dir(ax, ay, az, cos_a, r1, r2):
+    """Direction uniform in solid angle inside the cone of half-angle acos(cos_a) about a."""
+    ux, uy, uz, bx, by, bz = _frame(ax, ay, az, 1.0, 0.0, 0.0)
+    ct = 1.0 - r1 * (1.0 - cos_a)
+    st = math.sqrt(max(0.0, 1.0 - ct * ct))
+    phi = 2.0 * math.pi * r2
+    lx, ly = st * math.cos(phi), st * math.sin(phi)
+    return (lx * ux + ly * bx + ct * ax, lx * uy + ly * by + ct * ay,
+            lx * uz + ly * bz + ct * az)
+
+
+@njit(cache=True, error_model="numpy")
 def _camera_project(cam, width, height, px, py, pz):
     """Pixel (column, row) seen along the camera ray toward p, and the pixel weight.
 
@@ -345,13 +372,8 @@ def _light_path(g, dstack, a, film, width, height, max_depth, beta, f, tmp):
         mt = a.mat_type[mat]
         if mt == EMITTER:
             return
-        nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
-        # orient both normals toward the side the light comes from
-        front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
-        if not front:
-            ngx, ngy, ngz = -ngx, -ngy, -ngz
-        if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
-            nsx, nsy, nsz = -nsx, -nsy, -nsz
+        front, nsx, nsy, nsz, ngx, ngy, ngz = _oriented_normals(
+            g, kind, prim, b1, b2, px, py, pz, dx, dy, dz)
         cix, ciy, ciz = _norm(px - cvx, py - cvy, pz - cvz)  # centre ray direction at p
         # a surface lit straight from a source is seen by the camera pass (direct lighting,
         # camera side); light tracing connects only the vertices after that
@@ -510,14 +532,7 @@ def _direct_light(g, dstack, a, mat, obj, px, py, pz, nsx, nsy, nsz, ngx, ngy, n
         sin_a = rad / dist
         cos_a = math.sqrt(max(0.0, 1.0 - sin_a * sin_a))
         omega = 2.0 * math.pi * (1.0 - cos_a)
-        ux, uy, uz, bx2, by2, bz2 = _frame(cx, cy, cz, 1.0, 0.0, 0.0)
-        ct = 1.0 - np.random.random() * (1.0 - cos_a)
-        st = math.sqrt(max(0.0, 1.0 - ct * ct))
-        phi = 2.0 * math.pi * np.random.random()
-        lx, ly = st * math.cos(phi), st * math.sin(phi)
-        dx = lx * ux + ly * bx2 + ct * cx
-        dy = lx * uy + ly * by2 + ct * cy
-        dz = lx * uz + ly * bz2 + ct * cz
+        dx, dy, dz = _cone_dir(cx, cy, cz, cos_a, np.random.random(), np.random.random())
         cos_g = _dot(dx, dy, dz, ngx, ngy, ngz)
         if cos_g <= 0.0:
             continue
@@ -593,12 +608,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
             return
         if v == max_depth:
             return
-        nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
-        front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
-        if not front:
-            ngx, ngy, ngz = -ngx, -ngy, -ngz
-        if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
-            nsx, nsy, nsz = -nsx, -nsy, -nsz
+        front, nsx, nsy, nsz, ngx, ngy, ngz = _oriented_normals(
+            g, kind, prim, b1, b2, px, py, pz, dx, dy, dz)
         cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
         glint = v == 0 and a.obj_glint[obj] == 1
         if (mt == DIFFUSE or mt == DIFFRACTIVE) and dif_d < 0 and a.direct_camera == 1:
@@ -677,15 +688,8 @@ def glint_pass(g, dstack, a, film, width, height, pair_obj, pair_src, pair_n, se
         sin_a = rad / dist
         cos_a = math.sqrt(max(0.0, 1.0 - sin_a * sin_a))
         omega = 2.0 * math.pi * (1.0 - cos_a)
-        ux, uy, uz, bx, by, bz = _frame(ax, ay, az, 1.0, 0.0, 0.0)
         for _ in range(n_s):
-            ct = 1.0 - np.random.random() * (1.0 - cos_a)
-            st = math.sqrt(max(0.0, 1.0 - ct * ct))
-            phi = 2.0 * math.pi * np.random.random()
-            lx, ly = st * math.cos(phi), st * math.sin(phi)
-            dx = lx * ux + ly * bx + ct * ax
-            dy = lx * uy + ly * by + ct * ay
-            dz = lx * uz + ly * bz + ct * az
+            dx, dy, dz = _cone_dir(ax, ay, az, cos_a, np.random.random(), np.random.random())
             ix, iy, wpix, _d = _camera_project(cam, width, height, qx + dx, qy + dy, qz + dz)
             if ix < 0:
                 continue
@@ -693,12 +697,8 @@ def glint_pass(g, dstack, a, film, width, height, pair_obj, pair_src, pair_n, se
             if kind < 0 or object_index(g, kind, prim) != o:
                 continue
             px, py, pz = qx + t * dx, qy + t * dy, qz + t * dz
-            nsx, nsy, nsz, ngx, ngy, ngz = hit_normals(g, kind, prim, b1, b2, px, py, pz)
-            front = _dot(dx, dy, dz, ngx, ngy, ngz) < 0.0
-            if not front:
-                ngx, ngy, ngz = -ngx, -ngy, -ngz
-            if _dot(dx, dy, dz, nsx, nsy, nsz) > 0.0:
-                nsx, nsy, nsz = -nsx, -nsy, -nsz
+            front, nsx, nsy, nsz, ngx, ngy, ngz = _oriented_normals(
+                g, kind, prim, b1, b2, px, py, pz, dx, dy, dz)
             cos_i = -_dot(dx, dy, dz, nsx, nsy, nsz)
             rx, ry, rz = _reflect(dx, dy, dz, nsx, nsy, nsz)
             _t2, kind2, prim2, _b1, _b2 = intersect(g, px + a.eps * ngx, py + a.eps * ngy,
