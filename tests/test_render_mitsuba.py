@@ -640,3 +640,72 @@ def test_camera_pass_counts_smooth_vertices_like_light_paths(tmp_path):
     smooth = ~smi.primary_hit_mask(scene, samples=8)
     # more than a third of the light of the smooth pixels comes through the glass
     assert y_sk[smooth].sum() > 0.9 * y_mi[smooth].sum()
+
+
+MIRROR_ROOM = """
+[render]
+width = 64
+height = 48
+spp = 1536
+camera_spp = 16
+max_depth = 4
+wavelengths = "400nm:700nm:8"
+seed = 7
+[camera]
+position = [0.0, -0.3, 0.1]
+look_at = [0.0, 0.15, 0.1]
+fov_deg = 50
+[[source]]
+position = [0.1, -0.1, 0.15]
+radius = "1.5 cm"
+radiance = 5.0
+[material.white]
+type = "diffuse"
+albedo = 0.8
+[material.mirror]
+type = "conductor"
+material = "perfect"
+[[object]]
+shape = "rect"
+center = [0, 0, 0]
+size = [1.0, 1.0]
+material = "white"
+[[object]]
+shape = "rect"
+center = [0, 0, 0.2]
+size = [1.0, 1.0]
+normal = [0, 0, -1]
+material = "white"
+[[object]]
+shape = "rect"
+center = [0, 0.15, 0.1]
+size = [0.24, 0.18]
+normal = [0, -1, 0]
+material = "mirror"
+"""
+
+
+def test_diffuse_room_seen_in_a_mirror_matches_mitsuba(tmp_path):
+    """A white floor and ceiling (albedo 0.8) seen in a perfect mirror: light tracing cannot
+    connect a diffuse vertex to the camera through the mirror, so these pixels come from the
+    camera-side path tracing of classical light behind smooth surfaces (direct light sampled
+    at every diffuse vertex, interreflections by cosine bounces). Compared over the pixels that
+    see the mirror (not the source, not the room directly) against Mitsuba's path tracer.
+
+    Only the means are compared (the flux ratio and the mean relative error, each within 4
+    sigma + MODEL, module docstring), not the per-pixel chi^2: both renderers reach the floor
+    lit by the source's reflection in the mirror (diffuse -> mirror -> source) only when a
+    cosine bounce happens to hit the source's image, so their per-pixel estimates are skewed
+    (most renders low, a few high; measured mean z^2 1.3-1.4 with the deviations mostly
+    negative and scattered without pattern), which a Gaussian chi^2 does not describe.
+    """
+    scene = _load(tmp_path, MIRROR_ROOM)
+    y_sk, se_sk, _se_spread, _rgb = _scatterkit(scene)
+    rgb_mi, rgb_se, _keep = _mitsuba(scene, "path", 1536 // N_SEEDS)
+    y_mi, se_mi = smi.luminance(rgb_mi), smi.luminance(rgb_se)
+    keep = ~smi.primary_hit_mask(scene, samples=8) & (y_mi < 2.0) & (y_mi > 0.0)
+    st = _compare(y_sk, se_sk, NU_SK, y_mi, se_mi, N_SEEDS - 1, keep)
+    print(st)
+    assert st["n"] > 300, st
+    assert abs(st["ratio"]) < 4 * st["ratio_sigma"] + MODEL, st
+    assert abs(st["mre"]) < 4 * st["mre_sigma"] + MODEL, st

@@ -578,6 +578,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
     dif_cos = 0.0
     dif_len = 0.0       # path length since that vertex
     first_glint = False  # vertex 0 reflected the ray in a plane whose images glint_pass draws
+    smooth_seen = False  # a smooth vertex lies between the camera and the current vertex
+    after_diffuse = False  # the previous vertex was diffuse (its direct light was sampled)
     # v smooth vertices before an emitter make a path of v surface vertices, as many as a
     # light path may have (max_depth); a surface found after max_depth of them ends the ray
     for v in range(max_depth + 1):
@@ -597,6 +599,8 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
             k = a.mat_source[mat]
             if v == 1 and first_glint and a.src_medium[k] < 0:
                 return  # camera -> plane -> source: counted by glint_pass
+            if after_diffuse:
+                return  # counted by the direct-light sample at that diffuse vertex
             if dif_d >= 0:
                 ratio = a.src_radius[k] / (dif_len + a.src_radius[k])
                 if not dif_specular(dstack, dif_d, dif_cos, ratio, tmp):
@@ -643,8 +647,28 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
             dx, dy, dz = _reflect(dx, dy, dz, nsx, nsy, nsz)
             ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
             first_glint = glint
+        elif mt == DIFFUSE and smooth_seen and dif_d < 0 and a.direct_camera == 1:
+            # a diffuse surface seen through smooth ones: light tracing cannot reach the camera
+            # from it, so its indirect light is path traced from here (classical light: the
+            # diffuse bounce resets the coherence, and the direct light at every later vertex
+            # comes from the sources themselves)
+            bmax = 0.0
+            for j in range(nl):
+                beta[j] *= a.mat_albedo[mat, j]
+                bmax = max(bmax, beta[j])
+            q = min(1.0, bmax)
+            if q <= 0.0 or np.random.random() >= q:
+                return
+            for j in range(nl):
+                beta[j] /= q
+            dx, dy, dz = _cosine_dir(ngx, ngy, ngz, np.random.random(), np.random.random())
+            ox, oy, oz = px + a.eps * ngx, py + a.eps * ngy, pz + a.eps * ngz
+            after_diffuse = True
+            continue
         else:
             return
+        after_diffuse = False
+        smooth_seen = True
 
 
 @njit(cache=True, error_model="numpy")
