@@ -2,10 +2,12 @@
 
 Small tables are made on the fly (resolution 32, 4 incidences, 3 source ratios, 4 wavelengths,
 64 x 64 synthetic maps) once per module. The checks are physical: the hemispherical integral
-of f cos plus the delta reflectance equals the table's albedo (both sides of the delta-split
-criterion), the sampler is unbiased and draws from the pdf it reports, the azimuth symmetries
-agree where they must, and the geometric (slope-distribution) mode gives Fresnel for small
-slopes and the same anisotropy as the wave table for a brushed map.
+of f cos plus the delta reflectance never exceeds the table's albedo and equals it where the
+table's own grid sum does (both sides of the delta-split criterion), the split takes the peak
+out of its footprint only, without adding light or widening a streak through it, the sampler
+is unbiased and draws from the pdf it reports, the azimuth symmetries agree where they must,
+and the geometric (slope-distribution) mode gives Fresnel for small slopes and the same
+anisotropy as the wave table for a brushed map.
 """
 
 from __future__ import annotations
@@ -319,55 +321,227 @@ def test_delta_split_follows_the_criterion_in_both_regimes(stack):
     assert not dv.dif_specular(stack, 0, 1.0, 0.3, out) and not out.any()
 
 
-def test_split_nodes_are_filled_smoothly_under_the_peak(stack, table_ds):
-    raw = np.nan_to_num(table_ds.brdf.values[0, 0]).transpose(1, 2, 0)   # theta 0, ratio 0.08
-    grid = _node_grid(stack, 0, 0, 0)
-    c = -1.0 + (np.arange(RES) + 0.5) * H
-    uu, vv = np.meshgrid(c, c)
-    r = np.hypot(uu, vv)
-    rb = dv.blank_radius(0.08, RES, 2 * 625e-9 / 12.8e-6)
-    ring = (r >= rb) & (r < rb + 2 * H)
-    assert raw[r < H].max() > 10 * raw[ring].max()          # the raw peak
-    assert np.all(grid >= 0) and np.all(np.isfinite(grid))
-    assert grid[r < rb].max() < 2.5 * grid[ring].max()       # no peak left, no hole either
-    assert grid[r < rb].min() > 0.3 * grid[ring].mean()
-    np.testing.assert_array_equal(grid[r >= rb], raw[r >= rb].astype(np.float32))
+def _footprint(res, theta_deg, ratio, lam_over_l, phi=0.0):
+    uu, vv = dv._cell_centres(res)
+    t = math.radians(theta_deg)
+    return dv.peak_footprint(uu, vv, -math.sin(t) * math.cos(phi), -math.sin(t) * math.sin(phi),
+                             phi, ratio * math.cos(t), ratio, dv.peak_margin(res, lam_over_l))
 
 
-def test_energy_closes_on_the_table_albedo_in_both_regimes(stack, table_ds):
-    """int f cos dOmega + R_delta = albedo, node by node and bin by bin.
+def test_split_nodes_remove_the_peak_locally(stack, table_ds):
+    """Only the peak's footprint changes; there the cells drop to the level of the cells
+    around it (no peak left, no hole), never above the table's values."""
+    lam_l = 625e-9 / 12.8e-6
+    for i, j in [(0, 0), (1, 0), (2, 1), (3, 0)]:
+        raw = np.nan_to_num(table_ds.brdf.values[i, j]).transpose(1, 2, 0)
+        grid = _node_grid(stack, 0, i, j)
+        foot = _footprint(RES, THETAS_DEG[i], RATIOS[j], lam_l)
+        edge = _footprint(RES, THETAS_DEG[i], RATIOS[j], lam_l + H / 3) & ~foot  # one cell out
+        assert 8 < foot.sum() < 80 and edge.sum() > 8
+        np.testing.assert_array_equal(grid[~foot], raw[~foot].astype(np.float32))
+        assert np.all(grid >= 0) and np.all(grid <= raw.astype(np.float32))
+        assert raw[foot].max() > 10 * raw[edge].max()                    # the raw peak
+        m = grid.mean(axis=-1)
+        # no peak left (the diffuse lobe itself peaks at the mirror) ...
+        assert m[foot].max() < 2.0 * m[edge].max() and m[foot].max() < 0.1 * raw.max()
+        # ... and no hole: nothing below its table value or the lowest cell around
+        low = np.minimum(raw[foot], raw[edge].min(axis=0)[None, :]).astype(np.float32)
+        assert np.all(grid[foot] >= low)
+    # the footprint is the kernel's ellipse plus the margin: at 60 deg it is narrower in u
+    foot = _footprint(RES, 60.0, 0.15, lam_l)
+    uu, vv = dv._cell_centres(RES)
+    du, dv_ = np.abs(uu[foot] + math.sin(math.radians(60.0))), np.abs(vv[foot])
+    assert du.max() < 0.15 * 0.5 + 3 * lam_l and dv_.max() > 0.15 + 2 * lam_l
 
-    Error budget, per node and bin: (a) the rim -- the hemisphere integral drops the part of
-    the bilinear interpolant beyond the unit circle; that part, ``lost``, is computed exactly
-    from the stored grid (_rim_terms) and added back; (b) split nodes then close by
-    construction (the fill carries the table's diffuse energy, albedo - albedo_specular);
-    resolved nodes keep the table's values, whose grid sum differs from the table's albedo by
-    at most the delta reflectance times the grid-sum error of the unit ball kernel on the
-    node's mirror direction (_kernel_grid_error) plus the grid sum's own rim error (cell area
-    beyond the circle, ``riemann``); (c) 1e-3 of the albedo for float32 storage, the 512^2
-    quadrature of the interpolant and the table's own integration.
+
+def _streak_grid(res, mu, along_v, level=1e-3, streak=50.0, peak=3000.0, nl=2):
+    """A low floor, a one-cell streak through the mirror cell (along v or u) with a speckled
+    level, and a point-sampled peak in the mirror cell."""
+    uu, vv = dv._cell_centres(res)
+    iu = int(np.argmin(np.abs(uu[0] - mu)))
+    iv = int(np.argmin(np.abs(vv[:, 0])))
+    rng = np.random.default_rng(1)
+    grid = np.full((res, res, nl), level, np.float32)
+    line = (streak * rng.uniform(0.5, 1.5, (res, nl))).astype(np.float32)
+    if along_v:
+        grid[:, iu] = line
+    else:
+        grid[iv, :] = line
+    grid[iv, iu] += peak
+    return grid, iv, iu
+
+
+@pytest.mark.parametrize("along_v", [True, False])
+def test_a_streak_through_the_mirror_is_kept_where_it_is(along_v):
+    """The background under the peak follows a streak that crosses the footprint along a row
+    or a column (the larger of the two interpolations): the streak keeps its width and level
+    and nothing beside it is raised (the quadratic fill spread it over the whole disk)."""
+    res, mu = 128, -0.5
+    foot = dv.peak_footprint(*dv._cell_centres(res), mu, 0.0, 0.0, 0.012, 0.012, 0.015)
+    grid, iv, iu = _streak_grid(res, mu, along_v)
+    raw = grid.copy()
+    valid = np.ones((res, res), bool)
+    energy = np.array([1e9, 1e9])            # more than the excess: all of it goes
+    dv._remove_peak(grid, valid, foot, energy)
+    assert foot.sum() > 8 and np.all(foot.sum(axis=0) <= 5)
+    line = grid[:, iu] if along_v else grid[iv, :]
+    raw_line = raw[:, iu] if along_v else raw[iv, :]
+    k = np.flatnonzero(foot[:, iu] if along_v else foot[iv, :])
+    lo, hi = k[0] - 1, k[-1] + 1
+    for q in range(2):   # on the streak: its level interpolated along it, the peak gone
+        want = np.interp(k, [lo, hi], [raw_line[lo, q], raw_line[hi, q]])
+        np.testing.assert_allclose(line[k, q], np.minimum(raw_line[k, q], want), rtol=1e-6)
+    off = foot.copy()
+    if along_v:
+        off[:, iu] = False
+    else:
+        off[iv, :] = False
+    np.testing.assert_array_equal(grid[off], raw[off])       # beside it: unchanged (floor)
+    np.testing.assert_array_equal(grid[~foot], raw[~foot])
+
+
+def test_the_removal_never_adds_and_takes_at_most_what_it_must():
+    """removed = min(excess, max(E_spec, E_spec + grid sum - albedo)); every cell stays
+    between its background and its table value; what is kept of the excess is a flat layer
+    (one cut level), clipped at the brightest cell around the footprint where the grid sum
+    exceeds the albedo by more than OVERSAMPLED_FRACTION."""
+    res, mu = 64, -0.3
+    uu, vv = dv._cell_centres(res)
+    foot = dv.peak_footprint(uu, vv, mu, 0.0, 0.0, 0.0, 0.0, 0.05)
+    around = np.zeros_like(foot)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            around |= np.roll(np.roll(foot, dy, axis=0), dx, axis=1)
+    around &= ~foot
+    valid = np.ones((res, res), bool)
+    rng = np.random.default_rng(3)
+    base = (1.0 + 0.2 * rng.random((res, res, 3))).astype(np.float32)
+    r = np.hypot(uu - mu, vv)
+    bump = (400.0 * np.exp(-(r / 0.02) ** 2))[..., None].astype(np.float32)
+    grid0 = base + bump
+    grid = grid0.copy()
+    excess = dv._remove_peak(grid, valid, foot, np.full(3, 1e9))    # all of it
+    floor = grid.copy()                                              # min(f, background)
+    assert np.all(excess > 400) and np.all(floor[foot] < 2.0)
+    before = grid0.astype(float).sum(axis=(0, 1))
+    five = np.full(3, 5.0)
+    cases = [(five, None, False), (five, np.full(3, 1e9), False),
+             (five, before - 0.01 * before, False),            # 1 % over: the albedo decides
+             (five, before - 300.0, True),                     # 6 % over: sampled high
+             (np.array([0.0, 5.0, 1e3]), before + np.array([0.0, -50.0, -400.0]),
+              np.array([False, False, True]))]
+    for spec, albedo, high in cases:
+        grid = grid0.copy()
+        removed = dv._remove_peak(grid, valid, foot, spec, albedo)
+        want = np.minimum(excess, spec if albedo is None else
+                          np.maximum(spec, spec + before - albedo))
+        high = np.broadcast_to(high, 3)
+        np.testing.assert_allclose(removed[~high], want[~high], rtol=1e-5)
+        assert np.all(removed[high] >= want[high] * (1 - 1e-6))
+        np.testing.assert_allclose(grid.astype(float).sum(axis=(0, 1)), before - removed,
+                                   rtol=1e-6)
+        assert np.all(grid <= grid0) and np.all(grid >= floor)
+        np.testing.assert_array_equal(grid[~foot], grid0[~foot])
+        top = grid0[around].max(axis=0)
+        assert np.all(grid[foot][:, high] <= top[high])
+        # what is kept of the excess in the cells that were cut is one level per bin
+        cut = (grid0 - grid)[foot] > 1e-3
+        kept = (grid - floor)[foot]
+        for q in np.flatnonzero(~high):
+            if cut[:, q].any():
+                assert np.ptp(kept[cut[:, q], q]) < 1e-3 * max(1.0, kept[:, q].max())
+
+
+def test_energy_of_split_and_resolved_nodes(stack, table_ds):
+    """int f cos dOmega + R_delta <= albedo at every node and bin, and = albedo where the
+    table's own grid sum (before the split) matched it; the deficits are reported.
+
+    At a split node the grid keeps the table's values outside the peak's footprint and at
+    least the background inside, the delta carries albedo_specular: the total is the table's
+    grid sum minus what was removed plus the delta, never more than the albedo unless the
+    table's grid already carried more. Error budget, per node and bin: (a) the rim -- the
+    hemisphere integral drops the part of the bilinear interpolant beyond the unit circle;
+    that part, ``lost``, is computed exactly from the stored grid (_rim_terms) and added
+    back; (b) resolved nodes keep the table's values, whose grid sum differs from the table's
+    albedo by at most the delta reflectance times the grid-sum error of the unit ball kernel
+    on the node's mirror direction (_kernel_grid_error) plus the grid sum's own rim error
+    (cell area beyond the circle, ``riemann``); (c) 1e-3 of the albedo for float32 storage,
+    the 256^2 quadrature of the interpolant and the table's own integration.
     """
     albedo = table_ds.albedo.values
     aspec = table_ds.albedo_specular.values
+    raw_sum = np.nansum(table_ds.brdf.values, axis=(3, 4)) * H * H      # (theta, ratio, bin)
     worst = {True: 0.0, False: 0.0}
+    report = []
     for i, t in enumerate(THETAS_DEG):
         for j, r in enumerate(RATIOS):
             lost, riemann = _rim_terms(_node_grid(stack, 0, i, j))
             for phi in (0.0, 2.2):  # isotropic: any azimuth of wi gives the node
                 acc, spec, split = _total(stack, 0, _wi(t, phi), r, n=256)
                 assert split == bool(stack.node_delta[i * len(RATIOS) + j])
+                tol = 1e-3 * albedo[i, j]
+                total = acc + spec + lost
                 if split:
                     np.testing.assert_allclose(spec, aspec[i], rtol=1e-12)
-                tol = 1e-3 * albedo[i, j]
-                if not split:
+                    own = albedo[i, j] - raw_sum[i, j]          # the table's own deficit
+                    assert np.all(total <= albedo[i, j] + tol), (t, r, total, albedo[i, j])
+                    matched = np.abs(own) <= 5e-3 * albedo[i, j]
+                    assert matched.any()
+                    assert np.all(np.abs(total - albedo[i, j])[matched]
+                                  <= tol + np.abs(own)[matched]), (t, r, total, own)
+                    report.append((t, r, float(np.max((albedo[i, j] - total) / albedo[i, j])),
+                                   float(np.max(own / albedo[i, j]))))
+                else:
                     tol = tol + riemann + aspec[i] * _kernel_grid_error(r, math.radians(t), RES)
+                    assert np.all(np.abs(total - albedo[i, j]) <= tol), (t, r, total, tol)
                 err = acc + spec - albedo[i, j]
-                assert np.all(np.abs(err + lost) <= tol), (t, r, err, lost, tol)
                 worst[split] = max(worst[split], float(np.max(np.abs(err) / albedo[i, j])))
-    # what the renderer sees, rim included: split nodes within 0.5 %, resolved within 2 %
+    print("split nodes (theta, rho/s, deficit, the table's own grid-sum deficit):",
+          [f"{t:g} {r:g} {100 * d:+.2f} % {100 * o:+.2f} %" for t, r, d, o in report[::2]])
+    # what the renderer sees, rim included: split nodes within 0.75 % (the table's own grid-sum
+    # deficit, up to 0.37 %, plus the rim), resolved within 2.5 %
     # (the 2 % at 60 deg, ratio 0.3, where the kernel reaches the horizon)
-    assert worst[True] < 0.005 and worst[False] < 0.025
+    assert worst[True] < 0.0075 and worst[False] < 0.025
 
+
+@pytest.fixture(scope="module")
+def flat_table(tmp_path_factory):
+    from scatterkit.heightmap import HeightMap
+
+    hm = HeightMap(np.zeros((64, 64)), 0.2e-6, 0.2e-6)
+    return _make_table(hm, tmp_path_factory.mktemp("dif") / "flat.nc", THETAS_DEG,
+                       [0.0003, 0.08])
+
+
+def test_a_mirror_is_all_delta_whatever_the_grid_sampled(flat_table, sampling):
+    """A flat surface: the table is the pure point-sampled peak (the Hann window's main lobe,
+    side lobes and the interpolation's support; its grid sum is 0.77-1.0 of the reflectance
+    on this grid). After the split the grid keeps no more than 2e-3 of the albedo beyond what
+    the table itself puts beside the coherent part -- the footprint contains the peak -- and
+    grid + delta is the albedo within that: a peak the grid sampled low is not a deficit."""
+    ds = _load(flat_table)
+    st = dv.build_stack([_spec([flat_table])], sampling)
+    assert st.node_delta.reshape(len(THETAS_DEG), 2)[:, 0].all()
+    for i, t in enumerate(THETAS_DEG):
+        for j in (0, 1):
+            if not st.node_delta[i * 2 + j]:
+                continue
+            raw = np.nan_to_num(ds.brdf.values[i, j]).sum(axis=(1, 2)) * H * H
+            grid = _node_grid(st, 0, i, j).sum(axis=(0, 1)) * H * H
+            spec = np.zeros(4)
+            assert dv.dif_specular(st, 0, math.cos(math.radians(t)), ds.source_ratio.values[j],
+                                   spec)
+            alb = ds.albedo.values[i, j]
+            assert np.all(raw > 0.7 * alb)
+            # nothing beyond what the albedo puts beside the delta (albedo - albedo_specular,
+            # up to 0.9 % here: the table's integration of a flat mirror) and 2e-3
+            beside = np.maximum(alb - ds.albedo_specular.values[i], 0.0)
+            assert np.all(grid < beside + 2e-3 * alb), (t, j, grid / alb, beside / alb)
+            np.testing.assert_allclose(spec, ds.albedo_specular.values[i], rtol=1e-12)
+            # grid + delta: at most the albedo, at least the albedo less what it puts beside
+            # the delta (a peak the grid sampled low is made whole by the delta)
+            assert np.all(grid + spec <= alb * (1 + 2e-3))
+            assert np.all(grid + spec >= alb - beside - 2e-3 * alb)
 
 def test_interpolation_keeps_the_peak_at_the_mirror_and_the_energy(stack, table_ds):
     # between incidence nodes the lookup is at a fixed surface frequency: one peak at the

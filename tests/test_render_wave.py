@@ -288,7 +288,7 @@ def test_smallest_source_gives_higher_contrast_than_largest(assets, direct_small
     bright bands. Under the large one (:math:`\\rho/s` = 0.17-0.30, coherence length about one
     period) each order is smeared over a disk of radius :math:`\\rho/s`, wider than the order
     spacing, and what is left after removing the smooth envelope is a small ripple. Measured
-    (two seeds each, 1.8 M paths): C = 1.25 +- 0.06 against 0.21 +- 0.02; the test asks for a
+    (two seeds each, 1.8 M paths): C = 1.27 +- 0.03 against 0.24 +- 0.01; the test asks for a
     difference of at least 5 combined standard errors and a ratio of at least 3 (the physics
     predicts a factor ~6 here; a ratio near 1 would mean the lookup ignores the source size).
     """

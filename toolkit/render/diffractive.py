@@ -55,27 +55,77 @@ peak is *resolved* when the shorter semi-axis spans at least :data:`RESOLVED_SEM
 = 2 cells, :math:`(\\rho/s)\\cos\\theta_k \\ge 2h`; the grid sum of the unit-integral ball kernel
 is then within 10 % of 1 for the worst placement of the peak on the grid (3 % rms over
 placements; 34 % worst at one cell), and the table is kept as it is. Otherwise the node is
-*split*: the cells whose centres lie within :math:`r_b = \\rho/s + \\max(2h,
-2\\lambda_{max}/L)` of the node's mirror direction (kernel radius plus two cells, or plus the
-main-lobe half-width of the Hann-windowed patch of side :math:`L` where that is wider;
-:func:`blank_radius`) are blanked and refilled from the ring
-:math:`r_b \\le r < r_b + 2h` around them by a least-squares quadratic in (u, v) per
-wavelength (clamped at 0; a constant when the ring has fewer than 12 valid cells): the diffuse
-and diffracted light continues smoothly under the peak. A quadratic cannot follow a diffuse
-lobe that peaks at the mirror direction (it undershot the table's energy by up to 6 % of the
-albedo on the test tables), so the level of the fill is then set by energy: the smooth bump
-:math:`c(1 - r^2/r_b^2)^2`, zero on the blank's edge, is added with :math:`c` such that the
-node's grid sum :math:`\\sum f h^2` equals ``albedo - albedo_specular`` of the table (bounded to
-keep the fill within [0, 2 max(ring)]). The coherent part is then carried as a mirror delta of
-reflectance ``albedo_specular`` (the table's :math:`\\bar Q_{spec}|\\langle e^{-i\\gamma h}
-\\rangle|^2`), returned by :func:`dif_specular` and sampled by :func:`dif_sample`. Between a
-split and a resolved node the delta is weighted by the split nodes' interpolation weights, so
-:math:`\\int f\\cos + R_\\delta` interpolates the nodes' totals.
+*split*: the coherent part is carried as a mirror delta of reflectance ``albedo_specular``
+(the table's :math:`\\bar Q_{spec}|\\langle e^{-i\\gamma h}\\rangle|^2`), returned by
+:func:`dif_specular` and sampled by :func:`dif_sample`, and its point samples are taken out
+of the grid, locally and without adding anything:
 
-Accuracy (the test tables, resolution 32): at the nodes :math:`\\int f\\cos\\,d\\Omega +
-R_\\delta` equals the table's albedo within 0.5 % for split nodes up to 60 deg and 0.15 % for
-resolved ones, except where a resolved peak reaches the horizon (60 deg, rho/s = 0.3: 1-2 %
-low); what is missing is the part of the bilinear interpolant beyond the horizon.
+* **Footprint** (:func:`peak_footprint`): the cells whose centres lie within :math:`m` =
+  :data:`PEAK_MARGIN_LAMBDA_OVER_L` :math:`\\lambda_{max}/L = 3\\lambda_{max}/L` of the kernel's
+  ellipse (:math:`L` the patch side, :math:`\\lambda_{max}` the table's longest wavelength;
+  :data:`PEAK_MARGIN_CELLS` = 2 cells when the table does not record :math:`L`;
+  :func:`blank_radius` is the circle around it). Measured on flat-surface tables (the pure
+  peak): beyond the kernel's edge the peak stays above 1e-2 / 1e-3 / 1e-4 / 1e-5 of its
+  maximum up to 1.7 / 2.1 / 2.8 / 4.6 :math:`\\lambda/L` along the u and v axes through the
+  mirror (Hann main lobe to :math:`2\\lambda/L`, first side lobes at 7e-4, the Keys
+  interpolation's support; the separable window's side lobes lie along the axes), and the
+  cells beyond :math:`3\\lambda/L` hold at most 2e-3 of ``albedo_specular``; on the test
+  tables (patch 12.8 um, :math:`\\lambda_{max}/L` = 0.8 cells) the peak raises the table by
+  more than 10 % / 1 % of its diffuse level up to 1.7 / 2.9 :math:`\\lambda/L`, on the example
+  tables of ``examples/render`` (192 um, 0.23 cells) by more than 1 % up to 2.5
+  :math:`\\lambda/L` = 0.6 cells (counting the cells where the peak exceeds 2e-6 of its
+  maximum). The margin contains it and is no wider, so that no more of the lobe is touched
+  than the peak touches: one to four cells at the small sources of the example tables, where
+  the earlier :math:`\\max(2h, 2\\lambda_{max}/L)` around a circle of radius :math:`\\rho/s`
+  blanked two cells or more on each side.
+* **Background** under the peak, per footprint cell and bin: the larger of the linear
+  interpolations along the cell's row and along its column between the first cells beyond the
+  footprint (the one side there is where the other is outside the data; 0 where neither is).
+  The table's u, v are the map's axes, along which brushing streaks and the orders of gratings
+  and scratches cut along x or y lie: a streak crossing the footprint along a row or a column is
+  followed by one of the two interpolations and missed by the other, so taking the larger keeps
+  it where it is, at its width and level, and leaves the cells beside it alone (the smaller
+  would cut a gap in it; a least-squares quadratic through a ring spreads it over the whole
+  disk). Where the larger is an overestimate, less is removed: a cell never ends above its
+  table value.
+* **Removal**: of the excess :math:`e_i = \\max(0, f_i - b_i)` the part above a common level
+  :math:`t` is cut, :math:`f_i \\to f_i - \\max(0, e_i - t)`, with :math:`t \\ge 0` such that the
+  amount removed is :math:`R = \\min(\\sum e_i h^2, \\max(R_\\delta, \\sum f h^2 + R_\\delta -
+  A))` (:math:`A` the table's albedo): the delta's reflectance, or more where the table's grid
+  sum plus the delta would exceed the albedo (a peak point-sampled above its energy, which
+  happens when the mirror falls near a cell centre), never more than the excess. The cells stay
+  between their background and their table value, and what the grid keeps of an excess larger
+  than :math:`R` (the top of a diffuse lobe under the peak, speckle) is a flat layer of height
+  :math:`\\le t`, not a scaled copy of the peak (removing the excess in proportion, as a
+  factor :math:`\\min(1, R_\\delta/\\sum e_i h^2)`, left a copy of the peak of 2-14 % of its
+  height on the test tables, several times the lobe around it). Where the grid sum exceeds the
+  albedo by more than :data:`OVERSAMPLED_FRACTION` = 2 % (the peak sampled well above its
+  energy: the grid sums of resolved nodes match their albedo within 0.4 % on the test tables
+  and 1.8 % on the example tables), the layer is also clipped at the brightest cell next to the
+  footprint: what the albedo leaves room for there is light the grid missed elsewhere, not
+  light at the mirror direction.
+
+Energy: :math:`\\int f\\cos + R_\\delta = \\sum_{table} f h^2 - R + R_\\delta`. Where the table's
+grid sum matched its albedo and the footprint holds the delta's energy (a peak sampled at its
+energy: the test tables), that is the albedo; where the grid point-samples a peak far narrower
+than a cell it holds a random fraction of it (the example tables' grid sums at their split
+nodes are 0.02 to 2.2 times the albedo), the delta restores the coherent part exactly, and
+the total is the diffuse light as the grid samples it plus :math:`R_\\delta`; what is
+missing from the albedo then (narrow grating orders and streaks, speckle, sampled low by the
+cell centres) is the table's deficit and is not filled in -- the earlier fill added it as a
+bump at the mirror direction. Between a split and a resolved node the delta is weighted by
+the split nodes' interpolation weights, so :math:`\\int f\\cos + R_\\delta` interpolates the
+nodes' totals.
+
+Accuracy: on the test tables (resolution 32) at the nodes :math:`\\int f\\cos\\,d\\Omega +
+R_\\delta` equals the table's albedo within 0.75 % for split nodes up to 60 deg (the table's own
+grid sum misses it by up to 0.4 %) and 0.15 % for resolved ones, except where a resolved peak
+reaches the horizon (60 deg, rho/s = 0.3: 1-2.5 % off); the rest is the part of the bilinear
+interpolant beyond the horizon. On the example tables (resolution 128, patch 192 um) the split
+nodes' deficits :math:`1 - (\\sum f h^2 + R_\\delta)/A` are -34 % ... +31 % per bin (means over
+nodes and bins +2.0 % to +6.9 % per table); the tables' own grid sums at those nodes are off
+by -122 % ... +98 %. Negative deficits are nodes whose grid samples the diffuse light above
+its energy outside the footprint (the brushing streak sampled on its crest).
 
 Sampling (:func:`dif_sample`)
 -----------------------------
@@ -144,6 +194,9 @@ from ..errors import ScatterkitValueError
 __all__ = [
     "DEFENSIVE_FRACTION",
     "GEOMETRIC_THETA_DEG",
+    "OVERSAMPLED_FRACTION",
+    "PEAK_MARGIN_CELLS",
+    "PEAK_MARGIN_LAMBDA_OVER_L",
     "RATIO_FLOOR",
     "RESOLVED_SEMI_AXIS_CELLS",
     "DiffractiveStack",
@@ -156,12 +209,23 @@ __all__ = [
     "dif_sample",
     "dif_specular",
     "load_table_info",
+    "peak_footprint",
+    "peak_margin",
     "stack_nbytes",
 ]
 
 #: A (theta, ratio) node keeps its specular peak in the grid when the shorter semi-axis of the
 #: source kernel, ``ratio * cos(theta)``, spans at least this many cells (module docstring).
 RESOLVED_SEMI_AXIS_CELLS = 2.0
+#: At a split node the point-sampled peak is taken out of the cells within this many
+#: ``lambda_max / L`` (L the patch side) of the source kernel's edge: the Hann main lobe, its
+#: first side lobes and the Keys interpolation support (module docstring).
+PEAK_MARGIN_LAMBDA_OVER_L = 3.0
+#: The same margin in cells, for a table that does not record its patch size.
+PEAK_MARGIN_CELLS = 2.0
+#: A split node whose grid sum exceeds its albedo by more than this fraction has its peak
+#: point-sampled above its energy: nothing of the peak is then left above the cells around it.
+OVERSAMPLED_FRACTION = 0.02
 #: Probability of the cosine-weighted branch of :func:`dif_sample` (defensive mixture).
 DEFENSIVE_FRACTION = 0.1
 #: A tabulated source ratio of 0 (a point source) sits at this ratio on the log axis.
@@ -174,7 +238,6 @@ GEOMETRIC_RESOLUTION = 64
 _SYMMETRIES = {"isotropic": 0, "mirror": 1, "none": 2}
 _MODES = {"wave": 0, "geometric": 1}
 _REQUIRED = ("brdf", "albedo", "albedo_specular")
-_MIN_RING = 12
 
 
 class TableError(ScatterkitValueError):
@@ -467,58 +530,129 @@ def _is_resolved(ratio: float, theta: float, res: int) -> bool:
     return ratio * math.cos(theta) >= RESOLVED_SEMI_AXIS_CELLS * 2.0 / res
 
 
-def blank_radius(ratio: float, resolution: int, lobe: float = 0.0) -> float:
-    """Radius (direction cosines) of the disk blanked around the mirror direction of a split
-    node: :math:`\\rho/s + \\max(2h, 2\\lambda_{max}/L)`, ``lobe`` being the main-lobe
-    half-width :math:`2\\lambda_{max}/L` of the Hann-windowed patch (0 if unknown)."""
-    return ratio + max(2.0 * 2.0 / resolution, lobe)
+def peak_margin(resolution: int, lam_over_l: float = math.nan) -> float:
+    """How far (direction cosines) beyond the source kernel's edge a split node's point-sampled
+    peak raises the table: :data:`PEAK_MARGIN_LAMBDA_OVER_L` :math:`\\lambda_{max}/L`, or
+    :data:`PEAK_MARGIN_CELLS` cells of :math:`2/\\text{resolution}` when the patch size is
+    unknown (``lam_over_l`` NaN or not positive)."""
+    if lam_over_l > 0.0 and math.isfinite(lam_over_l):
+        return PEAK_MARGIN_LAMBDA_OVER_L * lam_over_l
+    return PEAK_MARGIN_CELLS * 2.0 / resolution
 
 
-def _fill_peak(grid: np.ndarray, valid: np.ndarray, uu: np.ndarray, vv: np.ndarray,
-               mu: float, mv: float, radius: float, ring_width: float,
-               energy: np.ndarray | None = None) -> None:
-    """Blank the cells within ``radius`` of (mu, mv) and refill them from the ring around.
+def blank_radius(ratio: float, resolution: int, lam_over_l: float = math.nan) -> float:
+    """Radius (direction cosines) of the disk around the mirror direction that contains the
+    footprint of a split node's peak (:func:`peak_footprint`): :math:`\\rho/s` +
+    :func:`peak_margin`."""
+    return ratio + peak_margin(resolution, lam_over_l)
 
-    ``grid`` (res, res, nl) is modified in place; ``valid`` (res, res) marks cells with data.
-    The fill is a least-squares quadratic in (u, v) through the ring cells, per wavelength,
-    clamped at zero (a constant, the ring mean, when the ring has too few cells). With
-    ``energy`` (nl,), the wanted grid sum of the whole node (albedo minus the delta, in units
-    of f, i.e. divided by the cell area), the difference is added as the smooth bump
-    :math:`c(1 - r^2/r_b^2)^2` that vanishes on the blank's edge, with ``c`` bounded so that
-    the fill stays within [0, 2 max(ring)].
-    """
-    r = np.hypot(uu - mu, vv - mv)
-    blank = (r < radius) & valid
-    if not blank.any():
-        return
-    ring = (r >= radius) & (r < radius + ring_width) & valid
-    vals = grid[ring].astype(np.float64)                           # (n_ring, nl)
-    n_blank = int(blank.sum())
-    if vals.shape[0] >= _MIN_RING:
-        x = (uu[ring] - mu) / radius
-        y = (vv[ring] - mv) / radius
-        a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
-        coef, *_ = np.linalg.lstsq(a, vals, rcond=None)
-        xb = (uu[blank] - mu) / radius
-        yb = (vv[blank] - mv) / radius
-        ab = np.stack([np.ones_like(xb), xb, yb, xb * xb, xb * yb, yb * yb], axis=1)
-        fill = np.maximum(ab @ coef, 0.0)
-    elif vals.shape[0] > 0:
-        fill = np.broadcast_to(vals.mean(axis=0), (n_blank, vals.shape[1])).copy()
-    else:
-        fill = np.zeros((n_blank, grid.shape[-1]))
-    if energy is not None:
-        bump = (1.0 - (r[blank] / radius) ** 2) ** 2                # (n_blank,)
-        outside = grid[~blank].astype(np.float64).sum(axis=0)
-        deficit = np.asarray(energy, dtype=float) - outside - fill.sum(axis=0)
-        c = deficit / bump.sum()
-        top = 2.0 * (vals.max(axis=0) if vals.size else fill.max(axis=0, initial=0.0))
+
+def peak_footprint(uu: np.ndarray, vv: np.ndarray, mu: float, mv: float, phi: float,
+                   semi_in: float, semi_across: float, margin: float) -> np.ndarray:
+    """Cells whose centres lie within ``margin`` of the source kernel's ellipse (inside
+    included): centre (mu, mv), semi-axes ``semi_in`` along the plane of incidence (azimuth
+    ``phi``) and ``semi_across`` across it. Returns a boolean array shaped like ``uu``."""
+    du = uu - mu
+    dv = vv - mv
+    x = du * math.cos(phi) + dv * math.sin(phi)
+    y = -du * math.sin(phi) + dv * math.cos(phi)
+    out = np.hypot(x, y) < margin
+    near = (np.abs(x) < semi_in + margin) & (np.abs(y) < semi_across + margin) & ~out
+    if (semi_in > 0.0 or semi_across > 0.0) and near.any():
+        xs, ys = x[near], y[near]
         with np.errstate(divide="ignore", invalid="ignore"):
-            floor = np.where(bump[:, None] > 0, -fill / bump[:, None], -np.inf).max(axis=0)
-        c = np.where(np.isfinite(c), np.clip(c, floor, np.maximum(top - fill.max(axis=0), 0)),
-                     0.0)
-        fill = np.maximum(fill + c[None, :] * bump[:, None], 0.0)
-    grid[blank] = fill.astype(grid.dtype)
+            inside = (np.where(semi_in > 0, (xs / semi_in) ** 2, np.where(xs == 0, 0.0, np.inf))
+                      + np.where(semi_across > 0, (ys / semi_across) ** 2,
+                                 np.where(ys == 0, 0.0, np.inf))) <= 1.0
+        t = np.linspace(0.0, 2.0 * math.pi, 720, endpoint=False)
+        bx, by = semi_in * np.cos(t), semi_across * np.sin(t)      # the ellipse's edge
+        dist = np.hypot(xs[:, None] - bx[None, :], ys[:, None] - by[None, :]).min(axis=1)
+        out[near] = inside | (dist < margin)
+    return out
+
+
+def _line_background(grid: np.ndarray, known: np.ndarray, region: np.ndarray) -> np.ndarray:
+    """Along every row of ``region`` (a convex set of cells), the linear interpolation between
+    the first cells beyond it on either side (constant where only one of them is ``known``,
+    NaN where neither is), for the cells of the region: (res, res, nl), NaN outside it."""
+    res = grid.shape[1]
+    out = np.full(grid.shape, np.nan)
+    for iv in np.flatnonzero(region.any(axis=1)):
+        cols = np.flatnonzero(region[iv])
+        lo, hi = int(cols[0]) - 1, int(cols[-1]) + 1
+        left = grid[iv, lo].astype(np.float64) if lo >= 0 and known[iv, lo] else None
+        right = grid[iv, hi].astype(np.float64) if hi < res and known[iv, hi] else None
+        if left is not None and right is not None:
+            w = ((cols - lo) / (hi - lo))[:, None]
+            out[iv, cols] = (1.0 - w) * left[None, :] + w * right[None, :]
+        elif left is not None or right is not None:
+            out[iv, cols] = left if left is not None else right
+    return out
+
+
+def _cut_level(excess: np.ndarray, energy: np.ndarray) -> np.ndarray:
+    """Per column of ``excess`` (n, nl), the level t >= 0 with sum(max(0, excess - t)) =
+    ``energy`` (nl,), or 0 where the whole excess is less than the energy."""
+    n = excess.shape[0]
+    top = -np.sort(-excess, axis=0)                                   # descending
+    cum = np.cumsum(top, axis=0)
+    level = (cum - energy[None, :]) / np.arange(1, n + 1)[:, None]    # cutting the k largest
+    below = np.vstack([top[1:], np.zeros((1, top.shape[1]))])
+    k = np.argmax(level >= below, axis=0)          # the first k whose level clears the next
+    out = level[k, np.arange(top.shape[1])]
+    return np.where(cum[-1] > energy, np.maximum(out, 0.0), 0.0)
+
+
+def _remove_peak(grid: np.ndarray, valid: np.ndarray, region: np.ndarray,
+                 energy: np.ndarray, albedo: np.ndarray | None = None) -> np.ndarray:
+    """Take the point-sampled coherent peak out of one node's grid, locally.
+
+    ``grid`` (res, res, nl) is modified in place; ``valid`` (res, res) marks cells with data;
+    ``region`` the peak's footprint (:func:`peak_footprint`); ``energy`` (nl,) the delta's
+    reflectance and ``albedo`` (nl,) the node's albedo, both in units of the grid sum (divided
+    by the cell area). In the footprint, the background ``b`` is the larger of the linear
+    interpolations along the cell's row and along its column from the first cells beyond the
+    footprint; of the excess ``e = max(0, f - b)`` the part above a common level ``t`` is
+    removed, ``f -= max(0, e - t)``: no cell goes below its background or above its table value.
+    The amount cut is ``min(sum e, max(energy, sum f + energy - albedo))``: the delta's
+    reflectance, or more where the grid sum plus the delta would exceed the albedo (a peak
+    point-sampled above its energy), never more than the excess (module docstring). Where the
+    grid sum exceeds the albedo by more than :data:`OVERSAMPLED_FRACTION`, no footprint cell is
+    left above the brightest known cell next to the footprint either. Returns what was removed
+    per bin (grid-sum units).
+    """
+    nl = grid.shape[-1]
+    blank = region & valid
+    if not blank.any():
+        return np.zeros(nl)
+    known = valid & ~region
+    along_u = _line_background(grid, known, region)
+    along_v = np.swapaxes(_line_background(np.swapaxes(grid, 0, 1), known.T, region.T), 0, 1)
+    # the larger of the two where both exist, the one there is, else 0 (no neighbour known)
+    back = np.nan_to_num(np.fmax(along_u[blank], along_v[blank]), nan=0.0)
+    orig = grid[blank].astype(np.float64)                            # (n_blank, nl)
+    excess = np.maximum(orig - back, 0.0)
+    spec = np.maximum(np.asarray(energy, dtype=float), 0.0)
+    target = spec
+    high = np.zeros(spec.shape, bool)
+    if albedo is not None:
+        alb = np.asarray(albedo, dtype=float)
+        over = grid.sum(axis=(0, 1), dtype=np.float64) - alb      # the grid's own surplus
+        ok = np.isfinite(over)
+        target = np.where(ok, np.maximum(spec, spec + over), spec)
+        high = ok & (over > OVERSAMPLED_FRACTION * alb)
+    new = orig - np.maximum(excess - _cut_level(excess, target)[None, :], 0.0)
+    # a peak sampled well above its energy: nothing of it left brighter than the cells around
+    around = np.zeros_like(region)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            around |= np.roll(np.roll(region, dy, axis=0), dx, axis=1)
+    around &= known
+    if high.any() and around.any():
+        top = grid[around].max(axis=0).astype(np.float64)
+        new = np.where(high[None, :], np.minimum(new, np.maximum(top[None, :], back)), new)
+    grid[blank] = new.astype(grid.dtype)
+    return (orig - new).sum(axis=0)
 
 
 def _load_wave(spec: Any, tables: list[Path], sym: int, wl: np.ndarray, label: str) -> _Material:
@@ -596,7 +730,8 @@ def _load_wave_open(handles: list[tuple[Any, TableInfo]], sym: int, wl: np.ndarr
         albedo_s = albedo @ mat.T                                  # (nth, nr, nl_scene)
         spec_sum += aspec_s
         patch = np.nanmin(np.asarray(info.patch_size_m, dtype=float))
-        lobe = 2.0 * float(info.wavelengths_m[-1]) / patch if np.isfinite(patch) else 0.0
+        lam_l = float(info.wavelengths_m[-1]) / patch if np.isfinite(patch) else math.nan
+        margin = peak_margin(res, lam_l)
         for i, t in enumerate(theta):
             mu = -math.sin(t) * math.cos(phi)
             mv = -math.sin(t) * math.sin(phi)
@@ -605,10 +740,10 @@ def _load_wave_open(handles: list[tuple[Any, TableInfo]], sym: int, wl: np.ndarr
                     if not np.all(np.isfinite(aspec[i])):
                         raise TableError(f"{info.path}: albedo_specular is NaN at theta_i = "
                                          f"{math.degrees(t):.4g} deg, needed for the delta")
-                    energy = (albedo_s[i, j] - aspec_s[i]) / cell**2
-                    _fill_peak(grid[i, j], valid_all[i, j], uu, vv, mu, mv,
-                               blank_radius(float(r), res, lobe), 2.0 * cell,
-                               energy if np.all(np.isfinite(energy)) else None)
+                    region = peak_footprint(uu, vv, mu, mv, phi, float(r) * math.cos(t),
+                                            float(r), margin)
+                    _remove_peak(grid[i, j], valid_all[i, j], region, aspec_s[i] / cell**2,
+                                 albedo_s[i, j] / cell**2)
         grids.append(grid)
     spec = np.where(delta[:, :, None], (spec_sum / len(infos))[:, None, :], 0.0)
     return _Material(mode=0, symmetry=sym, res=res, theta=theta, ratio=ratio, phis=phis,
