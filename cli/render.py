@@ -49,6 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="light paths per pixel (default: the scene's [render] spp)")
     g.add_argument("--time", type=parse_duration, default=None, metavar="DURATION",
                    help="render for this long instead (e.g. 90s, 5m)")
+    p.add_argument("--camera-spp", type=int, default=None, metavar="N",
+                   help="camera rays per pixel for direct light, emitters and glints (default: "
+                        "the scene's [render] camera_spp); with direct light dominating, this "
+                        "sets the noise")
     p.add_argument("--seed", type=int, default=None, help="random seed (default: the scene's)")
     p.add_argument("--exposure", type=_positive, default=None,
                    help="PNG exposure multiplier (default: automatic key)")
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{st.wavelengths.size} wavelength bins: OK")
         return 0
     ds = render(scene, spp=args.spp, time_s=args.time, seed=args.seed,
-                progress=None if not args.quiet else False)
+                progress=None if not args.quiet else False, camera_spp=args.camera_spp)
     written = save_render(ds, args.output, exposure=args.exposure)
     if not args.quiet:
         a = ds.attrs

@@ -84,6 +84,10 @@ def test_same_seed_same_image_and_spp_overrides(scene, tmp_path):
     b = xr.load_dataset(tmp_path / "b.nc", engine="h5netcdf")
     np.testing.assert_array_equal(a["radiance"].values, b["radiance"].values)
     assert a.attrs["light_paths"] == 10 * 32 * 24
+    assert main(["render", str(scene), "-o", str(tmp_path / "c.nc"), "-q", "--spp", "10",
+                 "--camera-spp", "8"]) == 0
+    c = xr.load_dataset(tmp_path / "c.nc", engine="h5netcdf")
+    assert c.attrs["camera_rays_per_pixel"] == 8 and a.attrs["camera_rays_per_pixel"] == 2
 
 
 @pytest.mark.parametrize(("text", "seconds"), [("90", 90.0), ("90s", 90.0), ("5m", 300.0),

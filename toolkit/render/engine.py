@@ -314,6 +314,7 @@ def render(
     seed: int | None = None,
     progress: bool | None = None,
     direct: str = "camera",
+    camera_spp: int | None = None,
 ) -> Any:
     """Render a scene: light tracing with camera connections plus the camera-side pass.
 
@@ -333,6 +334,10 @@ def render(
     direct : {"camera", "light"}
         Estimator of the light that reaches a surface straight from a source (see
         :func:`prepare`).
+    camera_spp : int, optional
+        Camera rays per pixel of the camera-side estimators (direct lighting, emitters,
+        glints); default the scene's. Where direct light dominates, this rather than ``spp``
+        sets the noise.
 
     Returns
     -------
@@ -354,6 +359,13 @@ def render(
     if spp is not None and time_s is not None:
         raise ScatterkitValueError("give either spp or time_s, not both")
     t0 = time.perf_counter()
+    if camera_spp is not None:
+        if int(camera_spp) < 1:
+            raise ScatterkitValueError(f"camera_spp must be >= 1, got {camera_spp!r}")
+        import dataclasses
+
+        scene = dataclasses.replace(
+            scene, settings=dataclasses.replace(scene.settings, camera_spp=int(camera_spp)))
     prep = prepare(scene, direct=direct)
     st = scene.settings
     seed = int(st.seed if seed is None else seed)
