@@ -285,3 +285,47 @@ def test_mirror_image_of_a_source_carries_radiance_times_solid_angle(tmp_path, r
     # the image's edge pixels are integrated with 16 x camera_spp samples per pixel and the
     # pixel solid angle is taken at the pixel centre: together well below 1 %
     assert total == pytest.approx(r_f * src.radiance * omega, rel=0.01)
+
+
+def test_lamp_inside_glass_is_seen_with_radiance_over_n_squared(tmp_path):
+    """A source of radiance L at the centre of a glass sphere (index n) is seen along radial
+    rays, at normal incidence: the radiance in the air is L (1 - R0) / n^2 with
+    R0 = ((n - 1) / (n + 1))^2 (radiance scales as n^2 across an interface; the reflected part
+    returns to the source, which absorbs it). Its apparent radius is n times larger, so the
+    intensity is conserved."""
+    text = """
+    [render]
+    width = 41
+    height = 41
+    spp = 1
+    camera_spp = 64
+    max_depth = 4
+    wavelengths = "400nm:700nm:4"
+    [camera]
+    position = [0.0, -0.5, 0.0]
+    look_at = [0.0, 0.0, 0.0]
+    fov_deg = 12
+    [[source]]
+    position = [0.0, 0.0, 0.0]
+    radius = "1 cm"
+    radiance = 2.0
+    [material.glass]
+    type = "dielectric"
+    ior = 1.5
+    [[object]]
+    shape = "sphere"
+    center = [0.0, 0.0, 0.0]
+    radius = "4 cm"
+    material = "glass"
+    """
+    path = tmp_path / "lamp.toml"
+    path.write_text(textwrap.dedent(text))
+    ds = render(load_scene(path), progress=False)
+    y = ds["XYZ"].sel(channel="Y").values.astype(float)
+    centre = y[18:23, 18:23]
+    n = 1.5
+    expected = 2.0 * (1 - ((n - 1) / (n + 1)) ** 2) / n**2
+    # the centre pixels see the source whole; the camera pass chooses reflection with the
+    # Fresnel probability (4 %), a binomial noise of ~2.5 % per pixel at 64 rays: 25 pixels
+    se = expected * math.sqrt(0.04 * 0.96 / 64) / 0.96 / 5
+    assert abs(float(centre.mean()) - expected) < 4 * se

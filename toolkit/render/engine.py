@@ -380,8 +380,8 @@ def render(
     pair_obj, pair_src, pair_n = _glint_pairs(prep, int(st.camera_spp))
     pair_n = -(-pair_n // n_sub)
     for i in range(n_sub):
-        camera_pass(g, d, a, cam_subs[i], w, h, sub_spp, int(st.max_depth),
-                    _seed(seed, 0, i) % (1 << 30))
+        row_seeds = np.array([_seed(seed, 0, i, r) for r in range(h)], np.int64)
+        camera_pass(g, d, a, cam_subs[i], w, h, sub_spp, int(st.max_depth), row_seeds)
         glint_pass(g, d, a, cam_subs[i], w, h, pair_obj, pair_src, pair_n,
                    _seed(seed, 2, i) % (1 << 30))
     cam_film = cam_subs.mean(axis=0)

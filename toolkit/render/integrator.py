@@ -546,10 +546,9 @@ def _direct_light(g, dstack, a, mat, obj, px, py, pz, nsx, nsy, nsz, ngx, ngy, n
             for j in range(nl):
                 out[j] += beta[j] * a.mat_albedo[mat, j] * k_w * a.src_radiance[k, j]
         else:
-            if a.mat_geometric[mat] == 1:
-                wix, wiy, wiz = dx, dy, dz
-            else:
-                wix, wiy, wiz = cx, cy, cz
+            wix, wiy, wiz = cx, cy, cz
+            if a.mat_geometric[mat] == 1 or _dot(cx, cy, cz, nsx, nsy, nsz) <= 1e-6:
+                wix, wiy, wiz = dx, dy, dz  # classical, or the centre below the horizon
             liz = _dot(wix, wiy, wiz, nsx, nsy, nsz)
             if liz <= 0.0:
                 continue
@@ -638,6 +637,10 @@ def _camera_ray(g, dstack, a, ox, oy, oz, dx, dy, dz, max_depth, beta, out, tmp,
                 ok, dx, dy, dz = _refract(dx, dy, dz, nsx, nsy, nsz, eta)
                 if not ok:
                     return
+                # radiance scales as n^2 across an interface: what the camera side carries
+                # back from index n_t reaches index n_i multiplied by (n_i / n_t)^2
+                for j in range(nl):
+                    beta[j] *= eta * eta
                 ox, oy, oz = px - a.eps * ngx, py - a.eps * ngy, pz - a.eps * ngz
                 med = a.mat_medium[mat] if front else -1
         elif mt == DIFFRACTIVE and a.mat_geometric[mat] == 0 and dif_d < 0:
@@ -752,16 +755,16 @@ def glint_pass(g, dstack, a, film, width, height, pair_obj, pair_src, pair_n, se
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def camera_pass(g, dstack, a, film, width, height, spp, max_depth, seed):
-    """Emitters seen directly or through smooth surfaces: ``spp`` jittered rays per pixel.
+def camera_pass(g, dstack, a, film, width, height, spp, max_depth, seeds):
+    """The camera-side estimators (:func:`_camera_ray`): ``spp`` jittered rays per pixel.
 
     ``film`` (row, col, wavelength) receives the pixel-averaged radiance. Row ``r`` draws
-    from ``np.random.seed(seed + r)``, so the result does not depend on the thread count.
+    from ``np.random.seed(seeds[r])``, so the result does not depend on the thread count.
     """
     nl = film.shape[2]
     cam = a.cam
     for row in prange(height):
-        np.random.seed(seed + row)
+        np.random.seed(seeds[row])
         beta = np.empty(nl)
         out = np.empty(nl)
         tmp = np.empty(nl)
