@@ -158,9 +158,6 @@ def test_interreflection_energy_in_a_closed_sphere(tmp_path, albedo):
     """Integrating sphere: a source of flux Phi at the centre of a closed diffuse shell of
     radius Rs and albedo a gives the wall radiance a Phi / (pi 4 pi Rs^2 (1 - a)) everywhere
     (direct plus all interreflections)."""
-    from scatterkit.render.engine import prepare
-    from scatterkit.render.integrator import camera_pass, trace_light  # noqa: F401
-
     text = f"""
     [render]
     width = 16
@@ -199,7 +196,6 @@ def test_interreflection_energy_in_a_closed_sphere(tmp_path, albedo):
     from scatterkit.render import scene as scene_mod
 
     scene = scene_mod.load_scene(path, check=False)
-    prepare(scene)
     ds = render(scene, progress=False)
     y = ds["XYZ"].sel(channel="Y").values
     # the source seen directly covers the centre; the wall fills the rest

@@ -51,7 +51,7 @@ def _unit(v: np.ndarray, what: str) -> np.ndarray:
     return v / n
 
 
-def _object_triangles(obj: Any, base: Path) -> tuple[np.ndarray, np.ndarray] | None:
+def _object_triangles(obj: Any) -> tuple[np.ndarray, np.ndarray] | None:
     from . import geometry as geo
 
     if obj.shape == "rect":
@@ -130,8 +130,9 @@ def prepare(scene: Any, *, direct: str = "camera") -> Prepared:
         if kind == "DiffuseSpec":
             mat_type[i] = DIFFUSE
             if getattr(m, "albedo_csv", None) is not None:
-                from ..spectra import resolve_spectrum
-                vals = _film.spectral_values(sampling, resolve_spectrum(Path(m.albedo_csv)))
+                from ..spectra import spectral_values
+
+                vals = spectral_values(sampling, Path(m.albedo_csv))
                 mat_albedo[i] = np.clip(vals / sampling.widths_m, 0.0, 1.0)
             else:
                 mat_albedo[i] = float(m.albedo)
@@ -174,11 +175,10 @@ def prepare(scene: Any, *, direct: str = "camera") -> Prepared:
         mat_source[j] = k
 
     # -- objects and geometry
-    base = Path(scene.path).parent if getattr(scene, "path", None) else Path.cwd()
     tri_groups, spheres = [], []
     centres, radii, tangents, mats, names = [], [], [], [], []
     for i, obj in enumerate(scene.objects):
-        tris = _object_triangles(obj, base)
+        tris = _object_triangles(obj)
         if tris is None:
             c = _vec(obj.center)
             r = float(obj.radius)
