@@ -7,9 +7,12 @@
 * ``REPO_DATA``: the small real-data set shipped inside the repository (``tests/data``).
 * ``slow`` marks tests over about 10 s; ``pytest -m "not slow"`` is the fast tier, the full suite
   is what CI runs.
-* The numba kernels of the BRDF engine are compiled (or loaded from numba's cache) once, before
-  the first test of a module that computes BRDFs, by a session fixture: the compile time is
-  reported as that fixture's setup, not added to whichever test happens to run first.
+* The numba kernels of the BRDF engine and of the path tracer are compiled (or loaded from
+  numba's on-disk cache) once, before the first test of a module that uses them, by two session
+  fixtures (``compiled_kernels``, ``compiled_render``): the compile time is reported as that
+  fixture's setup, not added to whichever test happens to run first. The path tracer's cold
+  compile takes about two minutes on two cores; numba caches it beside the sources, so only the
+  first run of a fresh clone pays it.
 """
 
 from __future__ import annotations
@@ -43,10 +46,12 @@ def shared_data() -> Path:
 
 #: Test modules whose text names one of these compute BRDFs and get ``compiled_kernels``.
 _ENGINE_WORDS = ("brdf(", "scatterkit.lobe", "from scatterkit import lobe", "tables", "fit(")
+#: ... and these use the path tracer and get ``compiled_render``.
+_RENDER_WORDS = ("scatterkit.render", '["render"')
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    seen: dict[Path, bool] = {}
+    seen: dict[Path, tuple[bool, bool]] = {}
     for item in items:
         path = Path(str(item.fspath))
         if path not in seen:
@@ -54,8 +59,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 text = path.read_text(encoding="utf-8")
             except OSError:
                 text = ""
-            seen[path] = any(w in text for w in _ENGINE_WORDS)
-        if seen[path]:
+            seen[path] = (any(w in text for w in _ENGINE_WORDS),
+                          any(w in text for w in _RENDER_WORDS))
+        engine, renders = seen[path]
+        if renders:
+            item.fixturenames.insert(0, "compiled_render")  # type: ignore[attr-defined]
+        if engine:
             item.fixturenames.insert(0, "compiled_kernels")  # type: ignore[attr-defined]
 
 
@@ -78,3 +87,22 @@ def compiled_kernels() -> None:
         warnings.simplefilter("ignore")
         scatterkit.brdf(hm, NaturalSource(8e-3, 0.3, theta_i_rad=0.3), wavelengths="550nm",
                         resolution=8)
+
+
+@pytest.fixture(scope="session")
+def compiled_render() -> None:
+    """Compile the path tracer's numba kernels once per test run: the example scene
+    ``examples/render/classic.toml`` (diffuse, conductor and every shape kind it holds) at 8 x 8
+    pixels, one path per pixel, with both direct-light estimators."""
+    import dataclasses
+
+    from scatterkit.render import load_scene, render
+
+    scene = load_scene(Path(__file__).resolve().parents[1] / "examples" / "render" / "classic.toml")
+    settings = dataclasses.replace(scene.settings, width=8, height=8, spp=1, camera_spp=1,
+                                   max_depth=3)
+    scene = dataclasses.replace(scene, settings=settings)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for direct in ("camera", "light"):
+            render(scene, seed=1, progress=False, direct=direct)

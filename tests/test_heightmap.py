@@ -285,3 +285,17 @@ def test_steep_steps_locates_the_steps_above_a_limit():
     # steps to a missing point are not steps
     assert found.total == 6 * 6 + 5 * 7 - 4
     assert steep_steps(h, 2.0).count == 0
+
+
+def test_source_sha256_is_the_digest_of_the_file_and_empty_without_one(tmp_path):
+    import hashlib
+
+    from scatterkit.heightmap import source_sha256
+
+    path = tmp_path / "map.bin"
+    path.write_bytes(bytes(range(256)) * 5000)  # spans more than one 1 MiB read
+    hm = HeightMap(np.zeros((2, 2)), 1e-6, 1e-6, source=str(path))
+    assert source_sha256(hm) == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert source_sha256(HeightMap(np.zeros((2, 2)), 1e-6, 1e-6)) == ""
+    path.unlink()
+    assert source_sha256(hm) == ""

@@ -277,6 +277,7 @@ def test_smooth_gaussian_surfaces_reduce_to_rayleigh_rice():
     assert contrast == pytest.approx(math.sqrt((n_real - 1) / n_real), rel=0.1)
 
 
+@pytest.mark.slow  # over 10 s on 2 cores
 def test_coherent_speckle_contrast_is_one_and_a_source_lowers_it():
     # a rough patch (sigma = 0.3 um >> lambda, no specular left), L = 51 um, normal incidence;
     # the box around the lobe centre spans ~190 speckle cells (N_bw lambda / L = 0.015) where

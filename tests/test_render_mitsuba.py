@@ -381,6 +381,7 @@ def scene_a(tmp_path_factory):
     return scene, _mitsuba(scene, "path", 128)
 
 
+@pytest.mark.slow  # over 10 s on 2 cores
 @pytest.mark.parametrize("direct", ["camera", "light"])
 def test_diffuse_scene_matches_mitsuba_path_tracer(scene_a, direct):
     """Scene A (64 x 48): Lambertian walls, sphere and rotated box under one spherical source,
@@ -406,6 +407,7 @@ def test_diffuse_scene_matches_mitsuba_path_tracer(scene_a, direct):
         assert abs(r_c - (white[c] - 1.0)) < 4 * st["ratio_sigma"] + MODEL
 
 
+@pytest.mark.slow  # over 10 s on 2 cores
 def test_caustic_scene_matches_mitsuba_particle_tracer(tmp_path):
     """Scene B (48 x 36): a glass sphere (n = 1.5) and a perfect-mirror sphere on a diffuse
     floor, full depth (8 surface vertices, Mitsuba ``max_depth`` 9): the floor is lit through

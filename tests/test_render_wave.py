@@ -279,6 +279,7 @@ def direct_small(assets):
     return _measure(assets, "small", radius=R_SMALL)
 
 
+@pytest.mark.slow  # over 10 s on 2 cores
 def test_smallest_source_gives_higher_contrast_than_largest(assets, direct_small):
     """Steinberg & Yan 2021, Fig. 8: the same grating under a small and a large source of the
     same flux.
@@ -374,6 +375,7 @@ material = "water"
 """
 
 
+@pytest.mark.slow  # over 10 s on 2 cores
 def test_medium_enclosing_the_source_lowers_contrast(assets, direct_small):
     """The small source at the centre of a 3 cm milky water sphere (optical depth 2.1 along a
     radius): the unscattered light leaves radially (no refraction at normal incidence), so the

@@ -817,7 +817,8 @@ def brdf(
     import xarray as xr
 
     from . import __version__
-    from .lobe import _sha256, dataset_layout, direction_grid
+    from .heightmap import source_sha256
+    from .lobe import dataset_layout, direction_grid
     from .materials import Material
     from .measurement import brdf_luminance, brdf_to_xyz, xyz_to_srgb
     from .spectra import SpectralSampling, resolve_spectrum
@@ -919,7 +920,7 @@ def brdf(
         "direction_grid_mode": grid_info.get("grid_mode", "point values"),
         "coherent_fraction_550nm": float(coherent[mid]),
         "surface_file": str(surface.source or ""),
-        "surface_sha256": _sha256(surface.source),
+        "surface_sha256": source_sha256(surface),
         "spectrum": str(getattr(spectrum, "name", "")),
         "scatterkit_version": __version__,
         "runtime_s": 0.0,

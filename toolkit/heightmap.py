@@ -37,6 +37,7 @@ __all__ = [
     "fill_missing",
     "level",
     "resample",
+    "source_sha256",
     "steep_steps",
     "taper",
     "window_2d",
@@ -205,6 +206,33 @@ def _require_valid(hm: HeightMap) -> np.ndarray:
 def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
     terms = [x**i * y ** (d - i) for d in range(degree + 1) for i in range(d + 1)]
     return np.stack(terms, axis=-1)
+
+
+def source_sha256(surface: HeightMap) -> str:
+    """SHA-256 digest (hex) of the file a height map was read from, for provenance.
+
+    Parameters
+    ----------
+    surface : HeightMap
+        The map; its ``source`` names the file it came from.
+
+    Returns
+    -------
+    str
+        The digest of the file's bytes, or ``""`` when the map has no source or the file is no
+        longer there (a synthetic map, or a file moved since it was read).
+    """
+    import hashlib
+    from pathlib import Path
+
+    path = surface.source
+    if not path or not Path(path).is_file():
+        return ""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def level(

@@ -70,7 +70,7 @@ import numpy as np
 
 from . import _fft, _kernels
 from .errors import SamplingWarning, ScatterkitValueError
-from .heightmap import HeightMap
+from .heightmap import HeightMap, source_sha256
 from .regime import (
     PEC_EPS,
     energy_attrs,
@@ -1248,19 +1248,6 @@ def check_patch_vs_coherence(hm_size_m: tuple[float, float], coherence_radius_m:
 
 
 # -- the one-call API: scatterkit.brdf -------------------------------------------------------
-def _sha256(path: str | None) -> str:
-    import hashlib
-    from pathlib import Path
-
-    if not path or not Path(path).is_file():
-        return ""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def _progress_bar(total: int, enabled: bool):
     if not enabled or total < 8:
         return None, lambda: None
@@ -1474,7 +1461,7 @@ def brdf(
         **energy_attrs(lobe.diagnostics, lobe.albedo),
         **regime,
         "surface_file": str(surface.source or ""),
-        "surface_sha256": _sha256(surface.source),
+        "surface_sha256": source_sha256(surface),
         "spectrum": str(getattr(spectrum, "name", "")),
         "scatterkit_version": __version__,
         "runtime_s": 0.0,
