@@ -269,10 +269,11 @@ def recompute_method(ds, *, treatments: Sequence[str] = TREATMENTS,
 
 def _coherent_amplitude(tt, lit, theta_i, to, eps, treatment, state, k, pitch, window):
     """Method amplitude whose ensemble mean squared is its coherent (specular) power/rad."""
-    from ..flatland import _treatment_parts, _window
+    from ..flatland.inputs import field_window
+    from ..flatland.method import treatment_parts
 
-    w = _window(lit.size, window)
-    fc, fk, shadow, _, _ = _treatment_parts(lit, w, pitch, theta_i, to,
+    w = field_window(lit.size, window)
+    fc, fk, shadow, _, _ = treatment_parts(lit, w, pitch, theta_i, to,
                                             np.array([complex(eps)]), treatment, state)
     fac = fc[0] if treatment == "church" else fk[0] * shadow
     return np.sqrt(np.clip(fac, 0, None) * k / (2.0 * math.pi) * np.cos(to)) * tt

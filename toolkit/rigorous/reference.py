@@ -119,11 +119,11 @@ def rigorous_brdf(
         uniform 1024-angle integration), ``absorbed`` (power absorbed by the substrate over
         incident), ``unknowns``; and ``beams``, ``solve_time_s``, ``boundary_condition``.
     """
-    from ..flatland import _angles, _profile_arrays, _wavelengths
+    from ..flatland.inputs import as_angles, as_wavelengths, profile_arrays
 
-    h, dx = _profile_arrays(profile, pitch_m)
-    to = _angles(theta_o_rad)
-    wl = _wavelengths(wavelengths_m)
+    h, dx = profile_arrays(profile, pitch_m)
+    to = as_angles(theta_o_rad)
+    wl = as_wavelengths(wavelengths_m)
     e = np.broadcast_to(np.asarray(eps, dtype=np.complex128), wl.shape)
     if polarization_state not in ("s", "p", "natural"):
         raise ScatterkitValueError(
