@@ -5,7 +5,8 @@
   Tests that need it skip when it is absent (a fresh clone without the corpus). The paths are
   defined once, in ``tests/_corpus.py`` (``CORPUS``, ``SHIPPED``), and named here as well.
 * ``REPO_DATA``: the small real-data set shipped inside the repository (``tests/data``).
-* ``slow`` marks tests over about 10 s; ``pytest -m "not slow"`` is the fast tier, the full suite
+* ``slow`` marks tests over about 4 CPU-s (10 s wall on two cores), and test modules whose shared
+  fixtures cost that much; ``pytest -m "not slow"`` is the fast tier, the full suite
   is what CI runs.
 * The numba kernels of the BRDF engine and of the path tracer are compiled (or loaded from
   numba's on-disk cache) once, before the first test of a module that uses them, by two session

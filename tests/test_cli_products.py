@@ -65,6 +65,7 @@ def _err_line(capsys) -> str:
 
 
 # -- plot -------------------------------------------------------------------------------------
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_plot_draws_one_entry_of_a_table(files, tmp_path):
     out = tmp_path / "t.png"
     assert main(["plot", str(files / "table.nc"), "--theta-i", "20", "--source-index", "1",

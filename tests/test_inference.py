@@ -413,6 +413,7 @@ def test_incidence_offset_interpolation_matches_a_full_recompute(surface, t):
     assert errors[1] < 1e-3
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_fit_warns_when_the_incidence_interpolation_is_too_coarse_for_the_noise(surface):
     from scatterkit.errors import ScatterkitWarning
 
@@ -506,6 +507,7 @@ def test_an_engine_error_carried_by_the_data_widens_the_interval_instead_of_bias
     assert disc["forward_model_check"]["max_rel"] < 2e-3
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_points_without_an_engine_error_take_the_largest_estimate_of_their_data_set(surface):
     ratio = 0.02
     clean = _clean_small(surface, ratio)
@@ -569,6 +571,7 @@ def test_photon_and_read_noise_are_fitted_when_the_detector_is_unknown(surface):
     assert qk["q2.5"] < ratio < qk["q97.5"]
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_an_uncertain_calibration_is_a_nuisance_with_its_prior(surface):
     ratio = 0.02
     clean = _clean_small(surface, ratio)

@@ -117,6 +117,7 @@ def _order_efficiency(resp, lam, u_m, half=0.06, n=121, ratio=0.02, eps=EPS_AL):
     return float(np.nansum(lobe.brdf) * du * du)
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_grating_efficiencies_match_the_bessel_closed_form_at_20_degrees():
     lam, period, amp = 0.5e-6, 5e-6, 0.04e-6
     th = math.radians(20)
@@ -194,6 +195,7 @@ def _reciprocal_pair():
     return th_i, theta_1, u_out
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_coherent_reciprocity_of_a_grating_order():
     th_i, theta_1, u_out = _reciprocal_pair()
     forward = _order_value(th_i, 0.0, u_out, 0.0, method="exact")
@@ -300,6 +302,7 @@ def test_coherent_speckle_contrast_is_one_and_a_source_lowers_it():
     assert np.mean(contrast[0.05]) == pytest.approx(0.22, abs=0.08)
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_energy_splits_into_specular_and_diffuse_parts():
     lam, th = 0.5e-6, math.radians(30)
     hm = synth.gaussian_random_surface((512, 512), 0.25e-6, 5e-9, 2e-6, seed=11)
@@ -324,6 +327,7 @@ def test_energy_splits_into_specular_and_diffuse_parts():
     (5e-9, 0.05, 0.005),
     (5e-9, 0.6, 0.005),
 ])
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_fast_route_agrees_with_exact_evaluation(rms, ratio, bound):
     # bounds: the measured error (0.2 %, 0.4 %, 0.6 %, 0.2 %, <0.1 %) with a 2x margin;
     # the first four use the finer smoothing grid, the last (a wide kernel) the stored one
@@ -635,6 +639,7 @@ def test_fast_route_meets_the_pointwise_contract_over_twelve_decades(label, make
     assert floor == 0, label
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_error_estimate_covers_the_actual_error_and_is_not_wildly_pessimistic():
     # brdf_rel_error against the exact evaluation, pooled over three kinds of lobe
     cover, over = [], []

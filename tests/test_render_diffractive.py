@@ -30,6 +30,9 @@ from scatterkit.render.diffractive import peak as dvp
 from scatterkit.render.diffractive import tables as dvt
 from scatterkit.spectra import SpectralSampling
 
+#: The module builds its BRDF tables once (about 30 CPU-s in all): the full suite only.
+pytestmark = pytest.mark.slow
+
 THETAS_DEG = [0.0, 20.0, 40.0, 60.0]
 RATIOS = [0.08, 0.15, 0.3]
 WL = "450nm:650nm:4"

@@ -598,6 +598,7 @@ def _camera_pass_images(scene, n):
                progress=False)["XYZ"].sel(channel="Y").values for s in range(n)])
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_emitters_through_glass_and_mirror_match_mitsuba(tmp_path):
     """Scene C (48 x 36): two sources seen directly, through a glass sphere (n = 1.5: two
     refractions, internal reflections) and in a mirror sphere; the diffuse floor is black,

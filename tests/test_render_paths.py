@@ -509,6 +509,7 @@ def test_milky_vase_matches_an_independent_photon_simulation(tmp_path):
 
 
 # -- clamps and slots ---------------------------------------------------------------------------
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 def test_lookup_clamps_are_counted_and_reported(surface, tmp_path):
     """Secondary light looked up at the most coherent node and incidences beyond the table's
     last node are counted per material, in the Dataset's attributes and the summary line."""

@@ -79,6 +79,7 @@ def test_fft_plan_matches_what_the_engine_allocates(shape, rms, pitch):
     assert abs(plan.n_levels - resp.n_levels) <= max(2, 0.2 * resp.n_levels)
 
 
+@pytest.mark.slow  # over 4 CPU-s (fast tier: pytest -m "not slow")
 @pytest.mark.parametrize(("n", "res", "wl", "pitch"), [(32, 320, "500nm:600nm:2", 0.25e-6),
                                                        (32, 160, "400nm:700nm:16", 0.25e-6),
                                                        (192, 40, "400nm:700nm:4", 0.25e-6),
