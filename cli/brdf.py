@@ -72,6 +72,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     num.add_argument("--refine", type=int, choices=(1, 2), default=None,
                      help="smoothing grid of the fast route: 2 = twice finer (4x the FFTs, "
                           "more accurate in steep parts of the lobe); default automatic")
+    pol = p.add_argument_group("polarimetric output")
+    pol.add_argument("--polarimetric", action="store_true",
+                     help="also write the 4x4 Mueller-matrix BRDF 'mueller' (wavelength, v, u, "
+                          "row, col) in 1/sr, SCATMECH's Stokes convention in the s/p frames "
+                          "of docs/polarimetric.md; m00 is 'brdf'; 16x the memory and file "
+                          "size of 'brdf' (default: off)")
+    pol.add_argument("--stokes", type=_stokes_vector, default=None, metavar="S0,S1,S2,S3",
+                     help="an incident Stokes vector, e.g. 1,1,0,0 (s-polarised): also write "
+                          "'brdf_stokes' (wavelength, v, u, stokes), the scattered Stokes BRDF "
+                          "per unit incident irradiance, 1/sr (default: none)")
     p.add_argument("-o", "--output", required=True, help="output netCDF file (lobe.nc)")
     p.add_argument("--plot", metavar="PNG",
                    help="also draw the hemispherical map (.png, .pdf, .svg; default: none)")
@@ -79,6 +89,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-q", "--quiet", action="store_true",
                    help="print nothing but errors (no summary, progress or warnings)")
     p.set_defaults(func=run)
+
+
+def _stokes_vector(text: str) -> list[float]:
+    """``S0,S1,S2,S3`` -> the incident Stokes vector (checked: S0 > 0, polarisation <= 1)."""
+    from scatterkit.errors import ScatterkitValueError
+    from scatterkit.mueller import check_stokes
+
+    try:
+        values = [float(x) for x in str(text).split(",")]
+        check_stokes(values)
+    except ValueError as exc:  # ScatterkitValueError included
+        msg = str(exc) if isinstance(exc, ScatterkitValueError) else (
+            f"a Stokes vector is four numbers S0,S1,S2,S3, got {text!r}")
+        raise argparse.ArgumentTypeError(msg) from None
+    return values
 
 
 def _spectral_options(args: argparse.Namespace) -> tuple[object, object]:
@@ -109,8 +134,9 @@ def _resolution_remedy(args: argparse.Namespace, estimate, n_wl: int) -> str:
     from scatterkit.workload import available_memory_bytes, largest_resolution
 
     fits = largest_resolution(estimate, n_wl, available_memory_bytes())
+    extra = (", leave out --polarimetric" if "the Mueller matrices" in estimate.parts else "")
     return (f"lower --resolution {args.resolution} (about {fits} fits) or use fewer "
-            "wavelengths, or pass --force to try anyway")
+            f"wavelengths{extra}, or pass --force to try anyway")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     check_source(args.source_radius, args.source_distance)
     sampling = _sampling(args)
     n_wl, n_dir = sampling.size, float(args.resolution) ** 2
-    quick = directions_estimate(n_dir, n_wl)
+    quick = directions_estimate(n_dir, n_wl, mueller=args.polarimetric,
+                                stokes=args.stokes is not None)
     _output.announce(args, quick, remedy=_resolution_remedy(args, quick, n_wl),
                      long_after_s=float("inf"), large_bytes=float("inf"))
     _output.check(args, OutputSpec(args.output, NETCDF_SUFFIXES, "-o", quick.disk_bytes, "lobe"),
@@ -140,8 +167,9 @@ def run(args: argparse.Namespace) -> int:
     est = brdf_estimate(hm, wavelengths_m=sampling.wavelengths_m, theta_i_rad=source.theta_i_rad,
                         n_directions=n_dir, rtol=args.rtol,
                         source_ratio=args.source_radius / args.source_distance,
-                        method=args.method, refine=args.refine)
-    if est.dominant() == "the outgoing directions":
+                        method=args.method, refine=args.refine, mueller=args.polarimetric,
+                        stokes=args.stokes is not None)
+    if est.dominant() in ("the outgoing directions", "the Mueller matrices"):
         remedy = _resolution_remedy(args, est, n_wl)
     else:
         remedy = ("crop or resample the map (--crop, --resample), or pass --force to try "
@@ -152,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
         ds = scatterkit.brdf(hm, source, material=material, wavelengths=wavelengths,
                              resolution=args.resolution, model=args.model, window=args.window,
                              rtol=args.rtol, method=args.method, refine=args.refine,
-                             progress=not args.quiet and sys.stderr.isatty())
+                             progress=not args.quiet and sys.stderr.isatty(),
+                             polarimetric=args.polarimetric, stokes=args.stokes)
     ds.attrs["command_line"] = getattr(args, "command_line", "")
     _output.save(args.output, lambda p: ds.to_netcdf(p, engine="h5netcdf"), what="lobe")
     if args.plot:

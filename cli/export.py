@@ -85,4 +85,9 @@ def run(args: argparse.Namespace) -> int:
         summary = f"wrote CSV {args.output}: {rows[-1]} rows"
     if not args.quiet:
         print(summary)
+        skipped = [v for v in ("mueller", "brdf_stokes") if v in ds.data_vars]
+        if skipped:  # issue 15: polarimetric lobes and tables
+            print(f"note: {' and '.join(skipped)} (polarimetric) not exported: the "
+                  f"{'Zemax tabular BSDF' if args.format == 'zemax' else 'CSV'} holds the "
+                  "natural-light, polarisation-blind BRDF (mueller[..., 0, 0]) only")
     return 0

@@ -82,6 +82,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="local worker processes (default min(2, cores); 0 = in-process)")
     num.add_argument("--keep-parts", action="store_true",
                      help="keep OUTPUT.parts/ after the table is assembled")
+    num.add_argument("--polarimetric", action="store_true",
+                     help="also write the Mueller-matrix BRDF 'mueller' of every entry (theta_i,"
+                          " source_ratio, wavelength, v, u, row, col), float32, 1/sr; 64 bytes "
+                          "per value, eight times the rest of the table (default: off)")
     p.add_argument("-o", "--output", required=True, help="output netCDF table (table.nc)")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     _output.add_force_option(p)
@@ -145,11 +149,13 @@ def run(args: argparse.Namespace) -> int:
                          wavelengths_m=sampling.wavelengths_m, resolution=args.resolution,
                          theta_max_rad=math.radians(float(np.max(args.theta_i))),
                          workers=workers, sources_per_chunk=args.sources_per_chunk,
-                         rtol=args.rtol, source_ratio_max=float(np.min(ratios)))
+                         rtol=args.rtol, source_ratio_max=float(np.min(ratios)),
+                         mueller=args.polarimetric)
     _output.check(args, OutputSpec(args.output, NETCDF_SUFFIXES, "-o", est.disk_bytes, "table"))
+    pol = ", leave out --polarimetric" if args.polarimetric else ""
     _output.announce(args, est, remedy=f"lower --resolution {args.resolution}, use fewer "
-                                       "wavelengths, fewer --workers or --sources-per-chunk, or "
-                                       "pass --force to try anyway")
+                                       "wavelengths, fewer --workers or --sources-per-chunk"
+                                       f"{pol}, or pass --force to try anyway")
     _output.quiet_pool_shutdown()
     tick, stop = _progress(not args.quiet and sys.stderr.isatty())
     parts = Path(args.output).with_name(Path(args.output).name + ".parts")
@@ -165,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
                              sources_per_chunk=args.sources_per_chunk,
                              scheduler=args.scheduler, workers=args.workers,
                              connect_timeout_s=args.connect_timeout,
-                             keep_parts=args.keep_parts, progress=tick, **kw)
+                             keep_parts=args.keep_parts, progress=tick,
+                             polarimetric=args.polarimetric, **kw)
         except KeyboardInterrupt:
             _interrupted(parts, fresh, args)
             raise

@@ -28,17 +28,21 @@ of the plane of incidence, so the map's azimuth ``phi_i`` is recorded in a comme
 the two nearest bins) or the luminance-weighted BRDF under the lobe's illuminant. The BRDF is
 the one of :func:`scatterkit.brdf`: natural (unpolarised) incident light and
 polarisation-blind detection (the sum over both outgoing polarisations); no polarisation
-state is written. Directions below the horizon or outside the cone the surface pitch resolves
-are written as 0. ``TIS`` of each block is the directional-hemispherical reflectance of that
-incidence (the lobe's ``albedo``, specular part included, at the chosen wavelength; for the
-luminance channel the integral :math:`\\int f\\cos\\theta_o\\,d\\Omega = \\int f\\,du\\,dv`
-over the direction grid). A table is written for one source size (``source_index``); its
-incidences become the ``AngleOfIncidence`` list.
+state is written: a polarimetric lobe or table (``mueller``, ``brdf_stokes``;
+docs/polarimetric.md) exports its ``brdf``, which is ``mueller[..., 0, 0]``, and the command
+says that the rest is left out (the format has no place for it). Directions below the horizon
+or outside the cone the surface pitch resolves are written as 0. ``TIS`` of each block is the
+directional-hemispherical reflectance of that incidence (the lobe's ``albedo``, specular part
+included, at the chosen wavelength; for the luminance channel the integral
+:math:`\\int f\\cos\\theta_o\\,d\\Omega = \\int f\\,du\\,dv` over the direction grid). A table
+is written for one source size (``source_index``); its incidences become the
+``AngleOfIncidence`` list.
 
 CSV
 ---
 One row per (incidence, source, wavelength, direction) with a ``#`` header that states the units
-and the polarisation; columns ``theta_i_deg, source_ratio`` (tables only), ``wavelength_m, u,
+and the polarisation (natural light, polarisation-blind: the Mueller matrices of a polarimetric
+file are not written); columns ``theta_i_deg, source_ratio`` (tables only), ``wavelength_m, u,
 v, theta_o_deg, phi_o_deg, brdf_per_sr``; only propagating directions (:math:`u^2+v^2<1`);
 ``nan`` where not resolvable.
 

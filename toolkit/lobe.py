@@ -1289,6 +1289,8 @@ def brdf(
     response: FrequencyResponse | None = None,
     progress: bool = False,
     normalise_energy: bool = True,
+    polarimetric: bool = False,
+    stokes: Any = None,
 ) -> Any:
     """BRDF of a surface patch under a natural source, as an xarray Dataset (Eqs. 42-44).
 
@@ -1339,6 +1341,15 @@ def brdf(
         shape and takes the energy of the tangent-plane model, Fresnel's reflectance at the
         facet averaged over the conductor's normalised lobe (:func:`scatterkit.regime.
         energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``).
+    polarimetric : bool
+        Also the 4x4 Mueller-matrix BRDF ``mueller`` (``wavelength``, ``v``, ``u``, ``row``,
+        ``col``) in 1/sr, SCATMECH's Stokes convention in the s/p frames of
+        :mod:`scatterkit.polarization`; ``mueller[..., 0, 0]`` is ``brdf`` (default False;
+        :func:`scatterkit.mueller.add_polarimetric`, docs/polarimetric.md).
+    stokes : (4,) sequence of float, optional
+        An incident Stokes vector (S0, S1, S2, S3): adds ``brdf_stokes`` (``wavelength``,
+        ``v``, ``u``, ``stokes``) in 1/sr, the scattered Stokes BRDF per unit incident
+        irradiance (the vector is normalised to S0 = 1).
 
     Returns
     -------
@@ -1358,6 +1369,18 @@ def brdf(
         source, sampling and provenance. With explicit ``directions`` the angular dimensions
         are replaced by ``direction``.
     """
+    # -- polarimetric output (issue 15, scatterkit.mueller): the scalar lobe, then its Mueller
+    # form (every other parameter passed on as it came) ---------------------------------------
+    if polarimetric or stokes is not None:
+        scalar_kw = {k: v for k, v in locals().items()  # the parameters, nothing else yet
+                     if k not in ("surface", "source", "polarimetric", "stokes")}
+        from .mueller import add_polarimetric, check_stokes
+
+        if stokes is not None:
+            check_stokes(stokes)  # refused before the run
+        return add_polarimetric(brdf(surface, source, **scalar_kw), polarimetric=polarimetric,
+                                stokes=stokes)
+    # -- end of polarimetric output -------------------------------------------------------------
     # -- route hook (issue 19, scatterkit.geometric): method="geometric", and the geometric
     # route when the wave route cannot run (SteepSurfaceError); None continues below ---------
     from .geometric import route
@@ -1636,5 +1659,9 @@ def lobe_summary(ds: Any) -> str:
             f"{ds.attrs.get('clamped_negative_count', 0)} values clamped at 0")
     lines.extend(energy_summary(ds.attrs))
     lines.extend(regime_summary(ds.attrs))
+    if "mueller" in ds or "brdf_stokes" in ds:  # issue 15: polarimetric output
+        from .mueller import polarimetric_summary
+
+        lines.extend(polarimetric_summary(ds))
     lines.append(f"runtime {ds.attrs['runtime_s']:.2f} s")
     return "\n".join(lines)

@@ -308,7 +308,7 @@ def table_entry(ds: Any, *, theta_i_rad: float | None = None, source_index: int 
     j = int(source_index)
     entry = ds.isel(theta_i=i, source_ratio=j).load()
     keep = [v for v in ("brdf", "brdf_luminance", "albedo", "albedo_specular", "n", "kappa",
-                        "wavelength_edges") if v in entry.data_vars]
+                        "wavelength_edges", "mueller") if v in entry.data_vars]
     out = entry[keep].drop_vars([c for c in ("theta_i", "source_ratio", "source_distance",
                                              "angular_radius") if c in entry.coords])
     attrs = dict(ds.attrs)

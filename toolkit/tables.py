@@ -36,6 +36,11 @@ coordinate of the source axis), ``wavelength`` (m), ``v`` and ``u`` (direction c
     in angular radii) and :math:`\\arcsin(\\rho/s)`.
 ``n``, ``kappa`` (wavelength)
     Refractive index of the material.
+``mueller`` (theta_i, source_ratio, wavelength, v, u, row, col), float32, 1/sr (``polarimetric``)
+    The Mueller-matrix BRDF of every entry, SCATMECH's Stokes convention in the s/p frames of
+    :mod:`scatterkit.mueller` (row: scattered Stokes index, col: incident); ``mueller[..., 0,
+    0]`` is ``brdf``. 64 bytes per value of ``brdf`` (9 x 16 x 32 x 64^2 x 64 B = 1.2 GB
+    in memory at assembly for the default grid, less on disk: compressed).
 
 A path tracer interpolates linearly in ``theta_i``, in :math:`\\log(\\rho/s)` and in the
 direction cosines. Memory: the table takes ``8 n_theta n_source n_wavelength resolution^2``
@@ -816,6 +821,7 @@ def brdf_table(
     keep_parts: bool = False,
     progress: Callable[[int, int], None] | None = None,
     _task: Callable[..., dict] | None = None,
+    polarimetric: bool = False,
 ) -> TableResult:
     """Compute a BRDF table over incidence x source size and write it as one netCDF file.
 
@@ -859,6 +865,11 @@ def brdf_table(
         Keep ``<output>.parts/`` after the table is assembled.
     progress : callable, optional
         ``progress(done, total)`` after each chunk.
+    polarimetric : bool
+        Also write ``mueller`` (theta_i, source_ratio, wavelength, v, u, row, col), the
+        Mueller-matrix BRDF of every entry (float32, 1/sr; ``mueller[..., 0, 0]`` is ``brdf``;
+        :mod:`scatterkit.mueller`), made from the entries at assembly (the chunks do not
+        change): 64 bytes per value of ``brdf``, eight times the rest of the table.
 
     Returns
     -------
@@ -886,6 +897,8 @@ def brdf_table(
                      wavelengths=wavelengths, spectrum=spectrum, resolution=resolution,
                      kernel=kernel, model=model, window=window, rtol=rtol,
                      sources_per_chunk=sources_per_chunk)
+    if polarimetric:
+        _mueller_treatment(spec)  # a treatment without a Mueller form is refused first
     notes = check_grid(surface, spec)
     for note in notes:
         warnings.warn(note, SamplingWarning, stacklevel=2)
@@ -893,7 +906,8 @@ def brdf_table(
     digest = spec.digest(_surface_digest(surface))
     chunks = spec.chunks()
     result = TableResult(path=output, n_chunks=len(chunks), notes=notes)
-    if output.is_file() and _table_digest(output) == digest:
+    if output.is_file() and _table_digest(output) == digest and (
+            not polarimetric or _has_variable(output, "mueller")):
         result.skipped = len(chunks)
         result.seconds = time.perf_counter() - t0
         return result
@@ -919,7 +933,7 @@ def brdf_table(
             if own:
                 ex.shutdown(wait=False, cancel_futures=True)
     try:
-        _assemble(output, spec, results, digest, surface)
+        _assemble(output, spec, results, digest, surface, polarimetric=polarimetric)
     except OSError as exc:
         raise SweepError(_disk_full_message(output, exc, len(chunks), len(chunks))) from None
     if not keep_parts:
@@ -1028,6 +1042,52 @@ def _run_tasks(ex, surface, spec, todo, parts, results, result, retries, progres
         raise
 
 
+def _has_variable(path: Path, name: str) -> bool:
+    try:
+        import h5netcdf
+
+        with h5netcdf.File(path, "r") as f:
+            return name in f.variables
+    except Exception:
+        return False
+
+
+def _mueller_treatment(spec: TableSpec) -> str:
+    """The Mueller treatment of a table's entries (as :func:`scatterkit.mueller.treatment_of`)."""
+    from .mueller import MUELLER_FACTORS
+
+    treatment = "paper" if spec.model == "paper" else str(getattr(spec, "polarization",
+                                                                  "church"))
+    if treatment not in MUELLER_FACTORS:
+        raise ScatterkitValueError(
+            f"a polarimetric table needs a treatment with a Mueller form "
+            f"({', '.join(MUELLER_FACTORS)}), not {treatment!r}")
+    return treatment
+
+
+def _table_mueller(spec: TableSpec, brdf: np.ndarray) -> tuple[np.ndarray, str]:
+    """``mueller`` of every entry (float32, 1/sr), from the entries' ``brdf`` (float32): the
+    normalised Mueller factor of each (incidence, wavelength, direction), computed once for all
+    the sources, times the entry; element (0, 0) is ``brdf`` itself."""
+    from .lobe import direction_grid
+    from .mueller import normalised_mueller, outgoing_angles
+
+    treatment = _mueller_treatment(spec)
+    _, n_src, n_wl, res, _ = brdf.shape
+    u, v = direction_grid(res)
+    uu, vv = np.meshgrid(u, v)
+    eps = spec.eps
+    out = np.empty((*brdf.shape, 4, 4), dtype=np.float32)
+    for i, th in enumerate(spec.theta_i_rad):
+        theta_o, phi_o = outgoing_angles(th, spec.phi_i_rad, uu, vv)
+        for k in range(n_wl):
+            norm = normalised_mueller(treatment, th, theta_o, phi_o, complex(eps[k]))
+            for j in range(n_src):
+                out[i, j, k] = brdf[i, j, k][..., None, None] * norm
+                out[i, j, k, :, :, 0, 0] = brdf[i, j, k]
+    return out, treatment
+
+
 def _table_digest(path: Path) -> str | None:
     try:
         import h5netcdf
@@ -1039,7 +1099,8 @@ def _table_digest(path: Path) -> str | None:
     return None if value is None else str(value)
 
 
-def _assemble(output: Path, spec: TableSpec, results: dict, digest: str, hm: Any) -> None:
+def _assemble(output: Path, spec: TableSpec, results: dict, digest: str, hm: Any, *,
+              polarimetric: bool = False) -> None:
     import xarray as xr
 
     from . import __version__
@@ -1130,6 +1191,17 @@ def _assemble(output: Path, spec: TableSpec, results: dict, digest: str, hm: Any
     )
     enc = {name: {"zlib": True, "complevel": 1, "shuffle": True,
                   "chunksizes": (1, 1, wl.size, res, res)} for name in ("brdf", "brdf_rel_error")}
+    if polarimetric:  # issue 15: the Mueller-matrix BRDF of every entry
+        from .mueller import MUELLER_ATTRS
+
+        mueller, treatment = _table_mueller(spec, brdf)
+        ds = ds.assign_coords(row=("row", np.arange(4)), col=("col", np.arange(4)))
+        ds["mueller"] = (("theta_i", "source_ratio", "wavelength", "v", "u", "row", "col"),
+                         mueller, {**MUELLER_ATTRS, "treatment": treatment})
+        ds.attrs["polarimetric_treatment"] = treatment
+        ds.attrs["stokes_convention"] = MUELLER_ATTRS["stokes_convention"]
+        enc["mueller"] = {"zlib": True, "complevel": 1, "shuffle": True,
+                          "chunksizes": (1, 1, 1, res, res, 4, 4)}
 
     output.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=output.parent)

@@ -43,6 +43,7 @@ __all__ = [
     "fft_plan",
     "fit_estimate",
     "format_seconds",
+    "polarimetric_bytes",
     "render_estimate",
     "table_estimate",
 ]
@@ -77,6 +78,13 @@ _BYTES_PER_BOX_POINT = 141.0
 _BYTES_PER_ROW_POINT = 24.0
 #: Bytes per sample of the (upsampled) height map (heights, weights, levelled copies).
 _BYTES_PER_MAP_POINT = 48.0
+#: Polarimetric output (scatterkit.mueller): per value (direction x wavelength) the Mueller
+#: matrix (16 float64) and the Stokes BRDF (4 float64); per direction the temporaries of one
+#: wavelength (the 2x2 complex factors, the 4x4 complex Kronecker product and its two matrix
+#: products, the normalised matrix and the scaled one).
+_BYTES_PER_MUELLER_VALUE = 128.0
+_BYTES_PER_STOKES_VALUE = 32.0
+_BYTES_PER_MUELLER_DIRECTION = 1600.0
 #: Bytes the response keeps per level at most (FrequencyResponse.compute's memory limit).
 _RESPONSE_CACHE_LIMIT = 3e9
 
@@ -345,22 +353,42 @@ def _direction_bytes(n_dir: float, n_wl: float) -> float:
     return _BYTES_PER_DIRECTION * n_dir + _BYTES_PER_DIRECTION_WAVELENGTH * n_dir * n_wl
 
 
-def directions_estimate(n_directions: float, n_wavelengths: int) -> Estimate:
+def polarimetric_bytes(n_directions: float, n_wavelengths: float, *, mueller: bool = False,
+                       stokes: bool = False) -> tuple[float, float]:
+    """(memory, file) bytes of the polarimetric output of a lobe (``--polarimetric``: the
+    Mueller matrices, 128 bytes per direction and wavelength; ``--stokes``: 32 more)."""
+    if not (mueller or stokes):
+        return 0.0, 0.0
+    values = float(n_directions) * float(n_wavelengths)
+    disk = values * ((_BYTES_PER_MUELLER_VALUE if mueller else 0.0)
+                     + (_BYTES_PER_STOKES_VALUE if stokes else 0.0))
+    return disk + _BYTES_PER_MUELLER_DIRECTION * float(n_directions), disk
+
+
+def directions_estimate(n_directions: float, n_wavelengths: int, *, mueller: bool = False,
+                        stokes: bool = False) -> Estimate:
     """The part of a BRDF's memory that only the directions and wavelengths set.
 
     Cheap (no look at the map): :func:`check_memory` on it refuses an absurd ``--resolution``
-    at once, before the surface is even analysed.
+    at once, before the surface is even analysed. ``mueller``/``stokes``: with the
+    polarimetric output (:func:`polarimetric_bytes`).
     """
     d = _direction_bytes(float(n_directions), float(n_wavelengths))
-    return Estimate("BRDF", _BASE_BYTES + d,
+    pol, pol_disk = polarimetric_bytes(n_directions, n_wavelengths, mueller=mueller,
+                                       stokes=stokes)
+    parts = {"the outgoing directions": d}
+    if pol:
+        parts["the Mueller matrices"] = pol
+    return Estimate("BRDF", _BASE_BYTES + d + pol,
                     seconds=_S_PER_DIRECTION_WAVELENGTH * n_directions * n_wavelengths,
-                    disk_bytes=8.0 * n_directions * n_wavelengths,
-                    parts={"the outgoing directions": d})
+                    disk_bytes=8.0 * n_directions * n_wavelengths + pol_disk,
+                    parts=parts)
 
 
 def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directions: float,
                   rtol: float = 0.01, source_ratio: float = 0.0, method: str = "levels",
-                  refine: int | None = None) -> Estimate:
+                  refine: int | None = None, mueller: bool = False,
+                  stokes: bool = False) -> Estimate:
     """Memory, time and file size of :func:`scatterkit.brdf` on ``hm``.
 
     Parameters
@@ -375,11 +403,14 @@ def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directio
         Outgoing directions (``resolution**2`` on the grid).
     rtol, source_ratio, method, refine
         As for :func:`scatterkit.brdf` (``source_ratio`` = radius / distance).
+    mueller, stokes : bool
+        With the polarimetric output (``polarimetric=True``, ``stokes=``).
 
     Returns
     -------
     Estimate
-        ``parts``: ``"the outgoing directions"``, ``"the FFT grids"``, ``"the height map"``.
+        ``parts``: ``"the outgoing directions"``, ``"the FFT grids"``, ``"the height map"``
+        (and ``"the Mueller matrices"``).
     """
     wl = np.atleast_1d(np.asarray(wavelengths_m, dtype=float))
     # a rough map that would need heavy upsampling takes the geometric route (no upsampled FFT
@@ -415,10 +446,12 @@ def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directio
                    + _S_PER_DIRECTION_WAVELENGTH * n_directions * wl.size)
     # the file: brdf (float64) per direction and wavelength, colour and luminance per direction
     disk = 8.0 * n_directions * wl.size + 56.0 * n_directions
-    return Estimate("BRDF", _BASE_BYTES + dirs + grids + mapb, seconds=seconds,
-                    disk_bytes=disk,
-                    parts={"the outgoing directions": dirs, "the FFT grids": grids,
-                           "the height map": mapb})
+    pol, pol_disk = polarimetric_bytes(n_directions, wl.size, mueller=mueller, stokes=stokes)
+    parts = {"the outgoing directions": dirs, "the FFT grids": grids, "the height map": mapb}
+    if pol:
+        parts["the Mueller matrices"] = pol
+    return Estimate("BRDF", _BASE_BYTES + dirs + grids + mapb + pol, seconds=seconds,
+                    disk_bytes=disk + pol_disk, parts=parts)
 
 
 def largest_resolution(estimate: Estimate, n_wavelengths: int, available: float) -> int:
@@ -426,19 +459,26 @@ def largest_resolution(estimate: Estimate, n_wavelengths: int, available: float)
     fixed = estimate.memory_bytes - estimate.parts.get("the outgoing directions", 0.0)
     room = available - fixed
     per = _BYTES_PER_DIRECTION + _BYTES_PER_DIRECTION_WAVELENGTH * n_wavelengths
+    pol = estimate.parts.get("the Mueller matrices", 0.0)
+    if pol:  # the polarimetric output grows with the directions too: its bytes per direction
+        n_dir = max(estimate.parts.get("the outgoing directions", 0.0) / per, 1.0)
+        room += pol
+        per += pol / n_dir
     return max(0, int(math.sqrt(max(room, 0.0) / per)))
 
 
 def table_estimate(hm: Any, *, n_theta: int, n_sources: int, wavelengths_m: Any,
                    resolution: int, theta_max_rad: float, workers: int = 1,
                    sources_per_chunk: int | None = None, rtol: float = 0.01,
-                   source_ratio_max: float = 0.0) -> Estimate:
+                   source_ratio_max: float = 0.0, mueller: bool = False) -> Estimate:
     """Memory, time and disk of :func:`scatterkit.tables.brdf_table`.
 
     The assembly holds the whole table (float32, plus the luminance computed from it in
     float64); each worker holds one chunk (float64 while evaluating) and one frequency
     response. On disk: the chunks in ``<output>.parts/`` and the table itself, both at most
-    4 bytes per value (the table is compressed).
+    4 bytes per value (the table is compressed). ``mueller`` (``--polarimetric``): the assembly
+    also holds the Mueller matrices, float32, 64 bytes per value, and writes them (at most as
+    much again on disk).
     """
     wl = np.atleast_1d(np.asarray(wavelengths_m, dtype=float))
     n_dir = float(resolution) ** 2
@@ -450,11 +490,16 @@ def table_estimate(hm: Any, *, n_theta: int, n_sources: int, wavelengths_m: Any,
               + _direction_bytes(n_dir, wl.size) + 8.0 * per_chunk * wl.size * n_dir)
     n_workers = max(1, int(workers))
     assembly = 4.0 * values + 16.0 * values
-    memory = _BASE_BYTES + max(assembly, n_workers * worker) + _BASE_BYTES * (n_workers - 1)
+    pol = (64.0 * values + _BYTES_PER_MUELLER_DIRECTION * n_dir) if mueller else 0.0
+    memory = (_BASE_BYTES + max(assembly + pol, n_workers * worker)
+              + _BASE_BYTES * (n_workers - 1))
     seconds = (n_theta * (one.seconds - _S_PER_DIRECTION_WAVELENGTH * n_dir * wl.size)
                + _S_PER_DIRECTION_WAVELENGTH * values) / n_workers
-    return Estimate("table", memory, seconds=seconds, disk_bytes=8.0 * values,
-                    parts={"the assembled table": assembly, "the workers": n_workers * worker})
+    parts = {"the assembled table": assembly, "the workers": n_workers * worker}
+    if mueller:
+        parts["the Mueller matrices"] = pol
+    return Estimate("table", memory, seconds=seconds,
+                    disk_bytes=8.0 * values + (64.0 * values if mueller else 0.0), parts=parts)
 
 
 def fit_estimate(hm: Any, *, data: list[Any], incidence_offset: bool, rtol: float = 0.01,
