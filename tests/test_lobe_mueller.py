@@ -198,7 +198,7 @@ def test_geometric_route_mueller_matches_scatmech_facet_model():
     # a pitch far above the wavelength: the facet (geometric-optics) route, whose factor is
     # Fresnel reflection at the specular facet; its Mueller matrix over m00 against SCATMECH's
     # Facet_BRDF_Model (the slope density and shadowing only scale m00)
-    hm = synth.gaussian_random_surface((64, 64), 2e-6, 0.4e-6, 8e-6, seed=2)
+    hm = synth.gaussian_random_surface((64, 64), 1e-6, 1e-6, 4e-6, seed=2)
     ts, ps = np.array([(t, p) for p in (0.0, 45.0, 90.0, 180.0) for t in (20.0, 45.0)]).T
     ex, ey = _map_directions(ts, ps, 0.0)
     ds = _lobe(hm, 30.0, method="geometric", wavelengths=[LAM], directions=(ex, ey),
@@ -207,11 +207,11 @@ def test_geometric_route_mueller_matches_scatmech_facet_model():
     model = brdf.BRDF_Model("Facet_BRDF_Model")
     model.setParameters({"lambda": 0.5, "substrate": f"({AL.real},{AL.imag})", "sdf.s": 0.3})
     m = ds.mueller.values[0]
-    for n, (t, p) in enumerate(zip(ts, ps, strict=True)):
-        if not m[n, 0, 0] > 0:
-            continue
-        ref = np.asarray(model.MuellerBRDF(math.radians(30.0), math.radians(t),
-                                           math.radians(p)))
+    lit = np.flatnonzero(m[:, 0, 0] > 0)
+    assert lit.size >= 7  # the slopes (rms about 0.35) reach nearly all these directions
+    for n in lit:
+        ref = np.asarray(model.MuellerBRDF(math.radians(30.0), math.radians(ts[n]),
+                                           math.radians(ps[n])))
         np.testing.assert_allclose(m[n] / m[n, 0, 0], ref / ref[0, 0], atol=1e-9)
 
 
