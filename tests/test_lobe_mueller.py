@@ -322,3 +322,21 @@ def test_netcdf_round_trip_keeps_the_mueller_variable(smooth_map, tmp_path):
     back = xr.open_dataset(path, engine="h5netcdf")
     np.testing.assert_array_equal(back.mueller.values, ds.mueller.values)
     assert back.mueller.attrs["frames"] == ds.mueller.attrs["frames"]
+
+
+def test_cli_polarimetric_table_is_read_by_load_plot_and_export(surface_file, tmp_path, capsys):
+    from scatterkit.cli.main import main
+
+    out = tmp_path / "t.nc"
+    assert main(["table", str(surface_file), "--theta-i", "20,40", "--angular-radius", "1",
+                 "--wavelengths", "450nm,600nm", "--resolution", "8", "--workers", "0",
+                 "--polarimetric", "-q", "-o", str(out)]) == 0
+    ds, kind = scatterkit.load(out)
+    assert kind == "table" and ds.mueller.shape == (2, 1, 2, 8, 8, 4, 4)
+    assert ds.attrs["polarimetric_treatment"] == "church"
+    assert main(["plot", str(out), "--theta-i", "40", "--source-index", "0", "-o",
+                 str(tmp_path / "e.png")]) == 0
+    capsys.readouterr()
+    assert main(["export", str(out), "--format", "zemax", "--source-index", "0", "-o",
+                 str(tmp_path / "t.bsdf")]) == 0
+    assert "mueller (polarimetric) not exported" in capsys.readouterr().out
