@@ -91,6 +91,7 @@ def test_every_mueller_element_matches_scatmech_rayleigh_rice_relative_to_m00(
     assert worst <= 1e-9  # measured: 1e-15; a wrong frame or sign is off by O(1)
 
 
+@pytest.mark.slow  # 9 s on a quiet 2-core machine, 14 s at load 14
 def test_m00_matches_scatmech_absolute_brdf_over_realisations():
     # the absolute level: m00 against SCATMECH's m00 (Gaussian PSD, same sigma and l) in four
     # azimuth bins phi_s = 0, 45, 90, 180 deg (+-15 deg, theta_s 45-70 deg: off the specular
