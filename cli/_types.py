@@ -347,6 +347,7 @@ TAPER_CHOICES = LibraryChoices("scatterkit.heightmap", "WINDOW_METHODS", exclude
 KERNEL_CHOICES = LibraryChoices("scatterkit.source", "KERNELS")
 MODEL_CHOICES = LibraryChoices("scatterkit.lobe", "MODELS")
 BRDF_METHOD_CHOICES = LibraryChoices("scatterkit.lobe", "BRDF_METHODS", extra=("geometric",))
+CURVATURE_CHOICES = LibraryChoices("scatterkit.curvature", "CURVATURE_MODES")
 
 
 def complex_index(text: str) -> complex:

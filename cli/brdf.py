@@ -69,6 +69,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                      help="wave optics: fast route (default) or brute force (small maps only); "
                           "or geometric optics (facets, for a pitch far above the wavelength; "
                           "taken automatically when the wave route cannot run)")
+    num.add_argument("--curvature", choices=_types.CURVATURE_CHOICES, default="auto",
+                     help="wavefront curvature of the near source: auto (default: applied where "
+                          "its phase at the patch edge exceeds 0.1 rad), on, off (the "
+                          "far-field model)")
     num.add_argument("--refine", type=int, choices=(1, 2), default=None,
                      help="smoothing grid of the fast route: 2 = twice finer (4x the FFTs, "
                           "more accurate in steep parts of the lobe); default automatic")
@@ -152,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         ds = scatterkit.brdf(hm, source, material=material, wavelengths=wavelengths,
                              resolution=args.resolution, model=args.model, window=args.window,
                              rtol=args.rtol, method=args.method, refine=args.refine,
+                             curvature=args.curvature,
                              progress=not args.quiet and sys.stderr.isatty())
     ds.attrs["command_line"] = getattr(args, "command_line", "")
     _output.save(args.output, lambda p: ds.to_netcdf(p, engine="h5netcdf"), what="lobe")

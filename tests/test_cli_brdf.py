@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import xarray as xr
@@ -75,3 +77,17 @@ def test_missing_source_options_are_a_usage_error(surface, capsys):
         main(["brdf", str(surface), "-o", "x.nc"])
     assert info.value.code == 2
     assert "--source-radius" in capsys.readouterr().err
+
+
+def test_curvature_option_reaches_the_engine_and_the_summary(surface, tmp_path, capsys):
+    out = tmp_path / "curved.nc"
+    code = main(["brdf", str(surface), "--source-radius", "8mm", "--source-distance", "30cm",
+                 "--wavelength", "550nm", "--resolution", "16", "--curvature", "on",
+                 "-o", str(out)])
+    assert code == 0
+    assert "curvature: applied (curvature='on')" in capsys.readouterr().out
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    assert ds.attrs["curvature"] == "on" and int(ds.attrs["curvature_applied"]) == 1
+    # 16 um patch at 30 cm, 550 nm: pi (8 um)^2 / (lambda s) = 1.2e-3 rad
+    assert ds.attrs["curvature_phase_edge_rad"] == pytest.approx(
+        math.pi * 8e-6**2 / (550e-9 * 0.3), rel=1e-9)

@@ -190,3 +190,16 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_under_the_normalisation():
     r0 = float(fresnel_reflectance(0.0, eps))
     assert float(ds.white_albedo[0]) > 1.0 + ENERGY_TOLERANCE
     assert float(ds.albedo[0]) <= 1.0 and float(ds.albedo[0]) == pytest.approx(r0, rel=0.03)
+
+
+def test_far_field_warning_says_whether_the_curvature_was_applied():
+    from scatterkit import HeightMap
+    from scatterkit.regime import lobe_regime
+
+    rng = np.random.default_rng(0)
+    hm = HeightMap(rng.normal(0, 5e-9, (64, 64)), 102e-6 / 64, 102e-6 / 64)
+    kw = dict(height_rms_m=5e-9, source_radius_m=0.2e-3, source_distance_m=0.01)
+    for applied, words in ((True, "the lobe carries it"), (False, "the model neglects it"),
+                           (None, "the model neglects it")):
+        _, notes = lobe_regime(hm, 0.0, [550e-9], curvature_applied=applied, **kw)
+        assert any("far field" in n and words in n for n in notes)

@@ -462,10 +462,23 @@ def _coherent_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
     dx = np.arange(cols) * fld.pitch_x_m
     eps = np.finfo(float).eps
     bound = 4 * eps * math.sqrt(math.log2(m.size)) * float(np.linalg.norm(m))
+    # -- issue 15 (curvature): a complex window (scatterkit.curvature) has a Hermitian, not
+    # real, autocorrelation: Re(M e^{-i G.d}) adds Im(M) sin(G.d)
+    mi = None
+    if getattr(resp, "complex_window", False):
+        mi = resp.window_autocorrelation().imag[np.ix_(ry, np.arange(cols))]
+        if mu is not None:
+            mi = mi * mu[np.ix_(ry, np.arange(cols))]
+        mi = mi * np.where(np.arange(cols) == 0, 1.0, 2.0)[None, :]
+        bound = 4 * eps * math.sqrt(math.log2(m.size)) * math.hypot(
+            float(np.linalg.norm(m)), float(np.linalg.norm(mi)))
+    # -- end of issue 15
     if tensor:
         cy, sy = np.cos(np.outer(gy, dy)), np.sin(np.outer(gy, dy))
         cx, sx = np.cos(np.outer(gx, dx)), np.sin(np.outer(gx, dx))
         value = (cy @ m) @ cx.T - (sy @ m) @ sx.T
+        if mi is not None:
+            value += (cy @ mi) @ sx.T + (sy @ mi) @ cx.T
         return value, np.full(value.shape, bound)
     value = np.empty(gx.size)
     for a in range(0, gx.size, 256):
@@ -473,6 +486,9 @@ def _coherent_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
         ax, ay = np.outer(gx[sl], dx), np.outer(gy[sl], dy)
         value[sl] = (np.einsum("nk,nk->n", np.cos(ay) @ m, np.cos(ax))
                      - np.einsum("nk,nk->n", np.sin(ay) @ m, np.sin(ax)))
+        if mi is not None:
+            value[sl] += (np.einsum("nk,nk->n", np.cos(ay) @ mi, np.sin(ax))
+                          + np.einsum("nk,nk->n", np.sin(ay) @ mi, np.cos(ax)))
     return value, np.full(value.shape, bound)
 
 
@@ -1101,6 +1117,8 @@ def evaluate(
     refine: int | None = None,
     progress: Any = None,
     normalise_energy: bool = False,
+    curvature: str = "auto",
+    source_distance_m: float | None = None,
 ) -> Lobe:
     """Evaluate the BRDF of a prepared patch for one source at a list of directions.
 
@@ -1134,6 +1152,16 @@ def evaluate(
         Default False
         here (the discretised Eq. 44 itself); :func:`brdf` does it by default. The white
         albedo is in ``diagnostics["white_albedo"]`` either way.
+    curvature : {"auto", "on", "off"}
+        Wavefront curvature of the source at ``source_distance_m`` (:mod:`scatterkit.curvature`,
+        registry ``CURVATURE_MODES``): ``"auto"`` applies it where its phase at the patch edge
+        exceeds ``AUTO_PHASE_RAD`` (0.1 rad) at the shortest wavelength; without a distance
+        "auto" leaves it off. Both methods carry it. The
+        decision is in ``diagnostics`` (``curvature_applied``, ``curvature_phase_edge_rad``,
+        ``curvature_reason``).
+    source_distance_m : float, optional
+        Distance of the source centre, m (only the curvature uses it; the far-field lobe
+        depends on ``source_ratio`` alone).
 
     Returns
     -------
@@ -1164,10 +1192,26 @@ def evaluate(
     if refine not in (1, 2):
         raise ScatterkitValueError(f"refine must be 1 or 2, got {refine!r}")
     t0 = time.perf_counter()
-    values, albedo, extras = BRDF_METHODS[method](
-        response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
-        model=model, progress=progress, interpolation=interpolation, refine=refine,
-    )
+    # -- issue 15: the wavefront curvature of a near source (scatterkit.curvature) ---------------
+    from .curvature import curvature_decision, evaluate_curved
+
+    fld0 = response.field
+    bend = curvature_decision(
+        curvature, size_m=(fld0.heights_m.shape[1] * fld0.pitch_x_m,
+                           fld0.heights_m.shape[0] * fld0.pitch_y_m),
+        theta_i_rad=response.theta_i_rad, phi_i_rad=response.phi_i_rad,
+        wavelength_min_m=float(wl.min()), distance_m=source_distance_m, source_ratio=ratio)
+    if bend.applied:
+        values, albedo, extras = evaluate_curved(
+            BRDF_METHODS[method], response, distance_m=float(bend.distance_m),
+            wavelengths_m=wl, eps=eps_arr, ratio=ratio, ex=ex, ey=ey, kernel=kernel,
+            model=model, progress=progress, interpolation=interpolation, refine=refine)
+    else:
+        values, albedo, extras = BRDF_METHODS[method](
+            response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
+            model=model, progress=progress, interpolation=interpolation, refine=refine,
+        )
+    # -- end of issue 15
     from .polarization import fresnel_reflectance
 
     gamma_s = 4 * math.pi / wl * math.cos(response.theta_i_rad)
@@ -1183,6 +1227,9 @@ def evaluate(
     spec = spec / scale  # the coherent part of the lobe is scaled with it
     counts.update(white_albedo=white, facet_albedo=facet, energy_normalisation=scale,
                   energy_normalised_wavelengths=int(np.sum(scale > 1.0)))
+    counts.update(curvature_applied=bool(bend.applied),
+                  curvature_phase_edge_rad=float(bend.phase_edge_rad),
+                  curvature_reason=bend.reason, curvature_decision=bend)
     return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0,
                 rel_error=extras["rel_error"], diagnostics=counts)
@@ -1289,6 +1336,7 @@ def brdf(
     response: FrequencyResponse | None = None,
     progress: bool = False,
     normalise_energy: bool = True,
+    curvature: str = "auto",
 ) -> Any:
     """BRDF of a surface patch under a natural source, as an xarray Dataset (Eqs. 42-44).
 
@@ -1339,6 +1387,12 @@ def brdf(
         shape and takes the energy of the tangent-plane model, Fresnel's reflectance at the
         facet averaged over the conductor's normalised lobe (:func:`scatterkit.regime.
         energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``).
+    curvature : {"auto", "on", "off"}
+        Wavefront curvature of the source at its distance (:mod:`scatterkit.curvature`):
+        ``"auto"`` (default) applies the phase k|Omega' x r|^2/2s where it exceeds
+        ``AUTO_PHASE_RAD`` (0.1 rad) at the middle of the patch edges; attributes
+        ``curvature_applied``, ``curvature_phase_edge_rad``, ``curvature_reason`` and a
+        summary line say what was done.
 
     Returns
     -------
@@ -1365,7 +1419,7 @@ def brdf(
     routed = route(brdf, surface, source, method=method, response=response, material=material,
                    wavelengths=wavelengths, resolution=resolution, directions=directions,
                    model=model, window=window, rtol=rtol, refine=refine, progress=progress,
-                   normalise_energy=normalise_energy)
+                   normalise_energy=normalise_energy, curvature=curvature)
     if routed is not None:
         return routed
     # -- end of the route hook ------------------------------------------------------------------
@@ -1418,13 +1472,15 @@ def brdf(
     try:
         lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
                         eps=eps, kernel=source.kernel, model=model, method=method,
-                        refine=refine, progress=tick, normalise_energy=normalise_energy)
+                        refine=refine, progress=tick, normalise_energy=normalise_energy,
+                        curvature=curvature, source_distance_m=float(source.distance_m))
     finally:
         stop()
     resolvable = _resolvable_fraction(lobe.valid, ex, ey)
     _sampling_warnings(surface, resolvable, wl, theta_i, window)
     regime = lobe_regime_checked(surface, theta_i, wl, lobe, height_rms_m=response.field.sigma_m,
-                                 source=source)
+                                 source=source,
+                                 curvature_applied=lobe.diagnostics.get("curvature_applied"))
     spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
     values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
     xyz = brdf_to_xyz(values, sampling, spectrum)
@@ -1473,6 +1529,7 @@ def brdf(
         "coherent_grid_reason": str(lobe.diagnostics.get("coherent_grid_reason", "")),
         **energy_attrs(lobe.diagnostics, lobe.albedo),
         **regime,
+        **lobe.diagnostics["curvature_decision"].attrs(),
         "surface_file": str(surface.source or ""),
         "surface_sha256": _sha256(surface.source),
         "spectrum": str(getattr(spectrum, "name", "")),
@@ -1636,5 +1693,8 @@ def lobe_summary(ds: Any) -> str:
             f"{ds.attrs.get('clamped_negative_count', 0)} values clamped at 0")
     lines.extend(energy_summary(ds.attrs))
     lines.extend(regime_summary(ds.attrs))
+    from .curvature import curvature_summary
+
+    lines.extend(curvature_summary(ds.attrs))
     lines.append(f"runtime {ds.attrs['runtime_s']:.2f} s")
     return "\n".join(lines)

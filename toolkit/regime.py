@@ -232,7 +232,8 @@ def _correlation_length(flat: Any, spatial_parameters: Any) -> float:
 
 def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_rms_m: float,
                 source_radius_m: float, source_distance_m: float,
-                treatment: str = "church") -> tuple[dict[str, Any], list[str]]:
+                treatment: str = "church", curvature_applied: bool | None = None,
+                ) -> tuple[dict[str, Any], list[str]]:
     """Where a 2-D lobe lies in the regime map, as Dataset attributes and warnings.
 
     Parameters
@@ -254,6 +255,9 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
         Source radius and distance, m (for the far-field check).
     treatment : str
         Polarisation treatment of the engine (the 2-D engine uses Church's factor).
+    curvature_applied : bool, optional
+        Whether the lobe carries the wavefront-curvature phase (:mod:`scatterkit.curvature`);
+        the far-field warning says so (None: not known, the far-field model assumed).
 
     Returns
     -------
@@ -328,11 +332,14 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
             f"{math.degrees(theta_i_rad):.0f} deg; docs/regime-map.md): Church's first-order "
             "factor is outside its validity")
     if math.pi * fresnel > FAR_FIELD_PHASE_RAD and blur > CURVATURE_BLUR_FRACTION:
+        done = ("the lobe carries it (curvature applied, paraxial phase "
+                "k|Omega' x r|^2/2s; scatterkit.curvature)" if curvature_applied else
+                "the model neglects it (curvature not applied; curvature='on' applies it)")
         notes.append(
             f"regime: far field not reached: the wavefront-curvature phase at the patch edge is "
             f"{math.pi * fresnel:.2g} rad (Fresnel number {fresnel:.2g}) and spreads the "
             f"incidence over {a / source_distance_m:.2g} rad, {blur:.2g} of the source's "
-            "angular radius; the model neglects it")
+            f"angular radius; {done}")
     attrs["regime_warnings"] = len(notes)
     return attrs, notes
 
@@ -482,7 +489,8 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
 
 
 def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lobe: Any, *,
-                        height_rms_m: float, source: Any) -> dict[str, Any]:
+                        height_rms_m: float, source: Any,
+                        curvature_applied: bool | None = None) -> dict[str, Any]:
     """:func:`lobe_regime` for a lobe of :func:`scatterkit.lobe.evaluate`, with its warnings
     (:class:`RegimeWarning`) issued, one per condition, and one where the albedo still
     exceeds 1 or the energy was normalised."""
@@ -490,7 +498,8 @@ def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lo
 
     attrs, notes = lobe_regime(surface, theta_i_rad, wavelengths_m, height_rms_m=height_rms_m,
                                source_radius_m=float(source.radius_m),
-                               source_distance_m=float(source.distance_m))
+                               source_distance_m=float(source.distance_m),
+                               curvature_applied=curvature_applied)
     scale = np.asarray(lobe.diagnostics.get("energy_normalisation", np.ones(1)), dtype=float)
     white = np.asarray(lobe.diagnostics.get("white_albedo", np.ones(1)), dtype=float)
     if np.any(scale != 1.0):
