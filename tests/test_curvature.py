@@ -188,11 +188,12 @@ def test_a_far_source_gives_the_far_field_lobe_to_1e_10(patch):
 
 def test_the_curvature_redistributes_the_specular_lobe_without_changing_the_albedo(patch):
     """Unit modulus: Parseval keeps the power; only the obliquity factor's variation over the
-    spread (a/s = 0.012 rad) and the window's leakage past the grid move the albedo."""
+    spread moves the albedo, at second order in a/s = 0.012 (1.4e-4; measured 1.2e-5)."""
     ex, ey = _cuts(TI, n=5)
-    on = _lobe(patch, ex, ey, 0.002, NEAR, "on")
-    off = _lobe(patch, ex, ey, 0.002, NEAR, "off")
-    assert on.albedo[0] == pytest.approx(off.albedo[0], rel=1e-3)
+    for method in ("exact", "levels"):
+        on = _lobe(patch, ex, ey, 0.002, NEAR, "on", method)
+        off = _lobe(patch, ex, ey, 0.002, NEAR, "off", method)
+        assert on.albedo[0] == pytest.approx(off.albedo[0], rel=(32e-6 / NEAR) ** 2)
 
 
 @pytest.mark.parametrize("phi_deg", [0.0, 40.0])
