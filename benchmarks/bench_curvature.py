@@ -4,8 +4,8 @@ Part 1 (effect, exact route): a 64 x 64 smooth Gaussian patch (1 um pitch, rms 1
 l 3 um), theta_i 20 deg, 600 nm; the lobe with the curvature against the lobe without it on
 cuts through the specular direction, relative difference at the directions holding more than
 1e-3 of the peak (max and 95th percentile), for edge phases 0.05-2 rad and sources whose
-angular radius ranges from a sixth to thirty times the incidence spread a/s. This sets
-``AUTO_BLUR_FRACTION`` and ``AUTO_PHASE_RAD`` of :mod:`scatterkit.curvature`.
+angular radius ranges from a sixth to thirty times the incidence spread a/s. This is the
+measurement behind ``AUTO_PHASE_RAD`` of :mod:`scatterkit.curvature`.
 
 Part 2 (cost, default route): :func:`scatterkit.lobe.evaluate` with ``curvature="on"`` against
 ``"off"`` on a 256 x 256 map at 0.25 um, 8 wavelengths 400-700 nm, 64 x 64 directions, fresh
