@@ -91,3 +91,15 @@ def test_curvature_option_reaches_the_engine_and_the_summary(surface, tmp_path, 
     # 16 um patch at 30 cm, 550 nm: pi (8 um)^2 / (lambda s) = 1.2e-3 rad
     assert ds.attrs["curvature_phase_edge_rad"] == pytest.approx(
         math.pi * 8e-6**2 / (550e-9 * 0.3), rel=1e-9)
+
+
+def test_default_curvature_is_applied_for_a_near_source(surface, tmp_path, capsys):
+    """16 um patch 2 mm from a 0.05 mm source: pi (8 um)^2 / (550 nm x 2 mm) = 0.18 rad at the
+    edge, above auto's 0.1 rad."""
+    out = tmp_path / "near.nc"
+    code = main(["brdf", str(surface), "--source-radius", "0.05mm", "--source-distance", "2mm",
+                 "--wavelength", "550nm", "--resolution", "16", "-o", str(out)])
+    assert code == 0
+    assert "curvature: applied (auto)" in capsys.readouterr().out
+    ds = xr.open_dataset(out, engine="h5netcdf")
+    assert ds.attrs["curvature"] == "auto" and int(ds.attrs["curvature_applied"]) == 1
