@@ -417,15 +417,15 @@ def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directio
     # grids; scatterkit.geometric.route): sized without the upsampling, on the high side
     from types import SimpleNamespace
 
-    from .geometric import _heavy_upsampling, _rough_and_upsampled, masked_steps_plan
+    from .geometric.routing import heavy_upsampling, masked_steps_plan, rough_and_upsampled
 
     src = SimpleNamespace(theta_i_rad=theta_i_rad)
     kw = {"wavelengths": wl, "rtol": rtol}
-    geometric = method != "geometric" and _rough_and_upsampled(hm, src, kw) is not None
+    geometric = method != "geometric" and rough_and_upsampled(hm, src, kw) is not None
     # a smooth map whose upsampling would be heavy for a few steep points: the route masks
     # those points instead and runs the wave route on the map as it is (no upsampling)
     masked = (not geometric and method != "geometric"
-              and _heavy_upsampling(hm, src, kw) is not None
+              and heavy_upsampling(hm, src, kw) is not None
               and masked_steps_plan(hm, src, kw) is not None)
     plan = fft_plan(hm, theta_i_rad=theta_i_rad, wavelength_range_m=(wl.min(), wl.max()),
                     rtol=rtol, source_ratio=source_ratio, upsample=not (geometric or masked))
