@@ -485,6 +485,10 @@ DIRECT_COHERENT_MIN_WORK = 1e8
 DIRECT_WORK_FRACTION = 0.25
 
 
+#: Largest memory (bytes) of the phase factors the direct residual sums keep across levels.
+RESIDUAL_PHASE_CACHE_BYTES = 256 * 2**20
+
+
 def _lag_sum_setup(resp: FrequencyResponse) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                      np.ndarray]:
     """Rows of the half-plane lag grid inside the support, and the lags (metres)."""
@@ -544,18 +548,29 @@ def _residual_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
     parts = (slice(0, n_rows), slice(my - n_rows + 1, my))
     dys = (dy[:n_rows], dy[n_rows:])
     weights = [wcol[None, :] if mu is None else mu[sl, :ncol] * wcol[None, :] for sl in parts]
+    # the phase factors of the lag rows (per distinct G_y) and columns (per point) are the same
+    # for every level: computed once (bounded: RESIDUAL_PHASE_CACHE_BYTES) and gathered per level
+    all_y, all_iy = np.unique(gy, return_inverse=True)
+    cache_phases = (all_y.size * dy.size + gx.size * ncol) * 16 <= RESIDUAL_PHASE_CACHE_BYTES
+    if cache_phases:
+        row_phase = [np.exp(-1j * np.outer(all_y, dyp)) for dyp in dys]
+        col_phase = np.exp(-1j * np.outer(gx, dx))
     for j, users, uy, iy in plan:
         acorr = resp.residual_autocorrelation(j)
         ystage = np.zeros((uy.size, ncol), dtype=complex)  # (distinct G_y, lag columns)
         norm2 = 0.0
-        for sl, dyp, wp in zip(parts, dys, weights, strict=True):
+        if cache_phases:  # the rows of all_y that are this level's uy (both sorted)
+            which = np.unique(all_iy[users])
+        for part, (sl, dyp, wp) in enumerate(zip(parts, dys, weights, strict=True)):
             m = acorr[sl, :ncol] * wp
-            ystage += np.exp(-1j * np.outer(uy, dyp)) @ m
+            ey = row_phase[part][which] if cache_phases else np.exp(-1j * np.outer(uy, dyp))
+            ystage += ey @ m
             norm2 += float(np.vdot(m, m).real)
         s_j = np.empty(users.size)
         for a in range(0, users.size, 512):
             sl = slice(a, a + 512)
-            phase = np.exp(-1j * np.outer(gx[users[sl]], dx))
+            phase = (col_phase[users[sl]] if cache_phases
+                     else np.exp(-1j * np.outer(gx[users[sl]], dx)))
             s_j[sl] = np.einsum("nk,nk->n", ystage[iy[sl]], phase).real
         off = j - j1[users] + 1
         inner = off <= 3
