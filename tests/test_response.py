@@ -198,6 +198,9 @@ def test_padded_fft_and_pruned_row_transform_equal_the_full_transforms():
     rows = np.array([3, 40, 79])
     got = _fft.hfft2_rows(half[:, :9], (80, 64), rows)
     assert np.allclose(got, _fft.hfft2(half, (80, 64))[rows], rtol=0, atol=1e-12)
+    # in place on a scratch copy (the route's buffers): the same values bit for bit
+    scratch = np.ascontiguousarray(half[:, :9])
+    assert np.array_equal(_fft.hfft2_rows(scratch, (80, 64), rows, overwrite_x=True), got)
 
 
 def test_coherent_part_and_residual_add_up_to_the_full_autocorrelation():

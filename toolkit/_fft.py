@@ -70,12 +70,16 @@ def hfft2(x: np.ndarray, s: tuple[int, int]) -> np.ndarray:
     return _sfft.hfft2(x, s=s, workers=WORKERS)
 
 
-def hfft2_rows(x: np.ndarray, s: tuple[int, int], rows: np.ndarray) -> np.ndarray:
+def hfft2_rows(x: np.ndarray, s: tuple[int, int], rows: np.ndarray, *,
+               overwrite_x: bool = False) -> np.ndarray:
     """Rows ``rows`` of ``hfft2(x, s)``, computed without the other rows' last-axis transforms.
 
     ``hfft2`` is a complex FFT along the first axis followed by a Hermitian-to-real FFT along
     the last; only the second stage is pruned to the requested rows. ``x`` may have fewer
-    columns than ``s[1] // 2 + 1`` (the others zero: they are not transformed).
+    columns than ``s[1] // 2 + 1`` (the others zero: they are not transformed). With
+    ``overwrite_x`` (``x`` a complex128 scratch buffer of ``s[0]`` rows that the caller no
+    longer needs) the first stage runs in place: the same values, without allocating and
+    faulting in a new array of ``x``'s size (about a sixth of the time at 2048^2).
     """
-    stage = _sfft.fft(x, n=s[0], axis=0, workers=WORKERS)
-    return _sfft.hfft(stage[rows], n=s[1], axis=1, workers=WORKERS)
+    stage = _sfft.fft(x, n=s[0], axis=0, workers=WORKERS, overwrite_x=overwrite_x)
+    return _sfft.hfft(stage[rows], n=s[1], axis=1, workers=WORKERS, overwrite_x=True)

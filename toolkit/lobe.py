@@ -616,7 +616,7 @@ def _smooth_rows(acorr: np.ndarray, mu: np.ndarray | None, scratch: np.ndarray |
     """
     cmy = fft_shape[0]
     if mu is None:
-        spec = acorr
+        spec = acorr  # the cached level itself: not to be overwritten
     else:
         if scratch is None:
             scratch = np.empty_like(acorr)
@@ -625,9 +625,12 @@ def _smooth_rows(acorr: np.ndarray, mu: np.ndarray | None, scratch: np.ndarray |
         my = big.shape[0]
         half = cmy // 2
         big[:half] = spec[:half]
+        big[half:my - (cmy - half)] = 0.0  # the previous transform ran in place
         big[my - (cmy - half):] = spec[half:]
         spec = big  # the columns beyond the stored lags are zero: hfft2_rows pads them
-    return _fft.hfft2_rows(spec, shape, rows), scratch
+    # scratch and big are this route's own buffers, rewritten before every use: transformed
+    # in place
+    return _fft.hfft2_rows(spec, shape, rows, overwrite_x=spec is not acorr), scratch
 
 
 def _evaluate_levels(
