@@ -564,7 +564,9 @@ def _residual_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
         for part, (sl, dyp, wp) in enumerate(zip(parts, dys, weights, strict=True)):
             m = acorr[sl, :ncol] * wp
             ey = row_phase[part][which] if cache_phases else np.exp(-1j * np.outer(uy, dyp))
-            ystage += ey @ m
+            # (m^T ey^T)^T: the same product with the long dimension first, which the BLAS
+            # runs several times faster for few distinct G_y (round-off order only differs)
+            ystage += (m.T @ ey.T).T
             norm2 += float(np.vdot(m, m).real)
         s_j = np.empty(users.size)
         for a in range(0, users.size, 512):
