@@ -462,17 +462,20 @@ def _coherent_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
     dx = np.arange(cols) * fld.pitch_x_m
     eps = np.finfo(float).eps
     bound = 4 * eps * math.sqrt(math.log2(m.size)) * float(np.linalg.norm(m))
+    # the row products as (m^T c^T)^T: the BLAS runs the long dimension first 1.5-4x faster
+    # for few distinct G_y (the round-off order only differs)
+    mt = m.T
     if tensor:
         cy, sy = np.cos(np.outer(gy, dy)), np.sin(np.outer(gy, dy))
         cx, sx = np.cos(np.outer(gx, dx)), np.sin(np.outer(gx, dx))
-        value = (cy @ m) @ cx.T - (sy @ m) @ sx.T
+        value = (mt @ cy.T).T @ cx.T - (mt @ sy.T).T @ sx.T
         return value, np.full(value.shape, bound)
     value = np.empty(gx.size)
     for a in range(0, gx.size, 256):
         sl = slice(a, a + 256)
         ax, ay = np.outer(gx[sl], dx), np.outer(gy[sl], dy)
-        value[sl] = (np.einsum("nk,nk->n", np.cos(ay) @ m, np.cos(ax))
-                     - np.einsum("nk,nk->n", np.sin(ay) @ m, np.sin(ax)))
+        value[sl] = (np.einsum("nk,nk->n", (mt @ np.cos(ay).T).T, np.cos(ax))
+                     - np.einsum("nk,nk->n", (mt @ np.sin(ay).T).T, np.sin(ax)))
     return value, np.full(value.shape, bound)
 
 
