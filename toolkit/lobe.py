@@ -473,22 +473,26 @@ def _coherent_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
         bound = 4 * eps * math.sqrt(math.log2(m.size)) * math.hypot(
             float(np.linalg.norm(m)), float(np.linalg.norm(mi)))
     # -- end of issue 15
+    # the row products as (m^T c^T)^T: the BLAS runs the long dimension first 1.5-4x faster
+    # for few distinct G_y (the round-off order only differs)
+    mt = m.T
+    mit = None if mi is None else mi.T
     if tensor:
         cy, sy = np.cos(np.outer(gy, dy)), np.sin(np.outer(gy, dy))
         cx, sx = np.cos(np.outer(gx, dx)), np.sin(np.outer(gx, dx))
-        value = (cy @ m) @ cx.T - (sy @ m) @ sx.T
-        if mi is not None:
-            value += (cy @ mi) @ sx.T + (sy @ mi) @ cx.T
+        value = (mt @ cy.T).T @ cx.T - (mt @ sy.T).T @ sx.T
+        if mit is not None:
+            value += (mit @ cy.T).T @ sx.T + (mit @ sy.T).T @ cx.T
         return value, np.full(value.shape, bound)
     value = np.empty(gx.size)
     for a in range(0, gx.size, 256):
         sl = slice(a, a + 256)
         ax, ay = np.outer(gx[sl], dx), np.outer(gy[sl], dy)
-        value[sl] = (np.einsum("nk,nk->n", np.cos(ay) @ m, np.cos(ax))
-                     - np.einsum("nk,nk->n", np.sin(ay) @ m, np.sin(ax)))
-        if mi is not None:
-            value[sl] += (np.einsum("nk,nk->n", np.cos(ay) @ mi, np.sin(ax))
-                          + np.einsum("nk,nk->n", np.sin(ay) @ mi, np.cos(ax)))
+        value[sl] = (np.einsum("nk,nk->n", (mt @ np.cos(ay).T).T, np.cos(ax))
+                     - np.einsum("nk,nk->n", (mt @ np.sin(ay).T).T, np.sin(ax)))
+        if mit is not None:
+            value[sl] += (np.einsum("nk,nk->n", (mit @ np.cos(ay).T).T, np.sin(ax))
+                          + np.einsum("nk,nk->n", (mit @ np.sin(ay).T).T, np.cos(ax)))
     return value, np.full(value.shape, bound)
 
 
@@ -499,6 +503,10 @@ def _coherent_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
 DIRECT_RESIDUAL_MIN_WORK = 2e8
 DIRECT_COHERENT_MIN_WORK = 1e8
 DIRECT_WORK_FRACTION = 0.25
+
+
+#: Largest memory (bytes) of the phase factors the direct residual sums keep across levels.
+RESIDUAL_PHASE_CACHE_BYTES = 256 * 2**20
 
 
 def _lag_sum_setup(resp: FrequencyResponse) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -560,18 +568,31 @@ def _residual_direct(resp: FrequencyResponse, mu: np.ndarray | None, gx: np.ndar
     parts = (slice(0, n_rows), slice(my - n_rows + 1, my))
     dys = (dy[:n_rows], dy[n_rows:])
     weights = [wcol[None, :] if mu is None else mu[sl, :ncol] * wcol[None, :] for sl in parts]
+    # the phase factors of the lag rows (per distinct G_y) and columns (per point) are the same
+    # for every level: computed once (bounded: RESIDUAL_PHASE_CACHE_BYTES) and gathered per level
+    all_y, all_iy = np.unique(gy, return_inverse=True)
+    cache_phases = (all_y.size * dy.size + gx.size * ncol) * 16 <= RESIDUAL_PHASE_CACHE_BYTES
+    if cache_phases:
+        row_phase = [np.exp(-1j * np.outer(all_y, dyp)) for dyp in dys]
+        col_phase = np.exp(-1j * np.outer(gx, dx))
     for j, users, uy, iy in plan:
         acorr = resp.residual_autocorrelation(j)
         ystage = np.zeros((uy.size, ncol), dtype=complex)  # (distinct G_y, lag columns)
         norm2 = 0.0
-        for sl, dyp, wp in zip(parts, dys, weights, strict=True):
+        if cache_phases:  # the rows of all_y that are this level's uy (both sorted)
+            which = np.unique(all_iy[users])
+        for part, (sl, dyp, wp) in enumerate(zip(parts, dys, weights, strict=True)):
             m = acorr[sl, :ncol] * wp
-            ystage += np.exp(-1j * np.outer(uy, dyp)) @ m
+            ey = row_phase[part][which] if cache_phases else np.exp(-1j * np.outer(uy, dyp))
+            # (m^T ey^T)^T: the same product with the long dimension first, which the BLAS
+            # runs several times faster for few distinct G_y (round-off order only differs)
+            ystage += (m.T @ ey.T).T
             norm2 += float(np.vdot(m, m).real)
         s_j = np.empty(users.size)
         for a in range(0, users.size, 512):
             sl = slice(a, a + 512)
-            phase = np.exp(-1j * np.outer(gx[users[sl]], dx))
+            phase = (col_phase[users[sl]] if cache_phases
+                     else np.exp(-1j * np.outer(gx[users[sl]], dx)))
             s_j[sl] = np.einsum("nk,nk->n", ystage[iy[sl]], phase).real
         off = j - j1[users] + 1
         inner = off <= 3
@@ -617,7 +638,7 @@ def _smooth_rows(acorr: np.ndarray, mu: np.ndarray | None, scratch: np.ndarray |
     """
     cmy = fft_shape[0]
     if mu is None:
-        spec = acorr
+        spec = acorr  # the cached level itself: not to be overwritten
     else:
         if scratch is None:
             scratch = np.empty_like(acorr)
@@ -626,9 +647,12 @@ def _smooth_rows(acorr: np.ndarray, mu: np.ndarray | None, scratch: np.ndarray |
         my = big.shape[0]
         half = cmy // 2
         big[:half] = spec[:half]
+        big[half:my - (cmy - half)] = 0.0  # the previous transform ran in place
         big[my - (cmy - half):] = spec[half:]
         spec = big  # the columns beyond the stored lags are zero: hfft2_rows pads them
-    return _fft.hfft2_rows(spec, shape, rows), scratch
+    # scratch and big are this route's own buffers, rewritten before every use: transformed
+    # in place
+    return _fft.hfft2_rows(spec, shape, rows, overwrite_x=spec is not acorr), scratch
 
 
 def _evaluate_levels(
