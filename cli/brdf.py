@@ -60,6 +60,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "its square, see --force)")
     num.add_argument("--model", choices=_types.MODEL_CHOICES, default="rr",
                      help="normalised form (rr, default) or the paper-literal H.Q form")
+    num.add_argument("--polarization", choices=_types.TREATMENT_CHOICES, default=None,
+                     help="polarisation and obliquity treatment: auto (default: Church's "
+                          "first-order factor on the first-order part, the tangent-plane "
+                          "Kirchhoff factor with shadowing on the rest, shared by the Rayleigh "
+                          "parameter), church (the paper's C Qbar) or kirchhoff")
     num.add_argument("--window", choices=_types.WINDOW_CHOICES,
                      default="hann", help="window of the reflected field (default hann)")
     num.add_argument("--rtol", type=_types.number(0, 1, lo_open=True, hi_open=True),
@@ -152,7 +157,9 @@ def run(args: argparse.Namespace) -> int:
         ds = scatterkit.brdf(hm, source, material=material, wavelengths=wavelengths,
                              resolution=args.resolution, model=args.model, window=args.window,
                              rtol=args.rtol, method=args.method, refine=args.refine,
-                             progress=not args.quiet and sys.stderr.isatty())
+                             progress=not args.quiet and sys.stderr.isatty(),
+                             **({} if args.polarization is None
+                                else {"polarization": args.polarization}))
     ds.attrs["command_line"] = getattr(args, "command_line", "")
     _output.save(args.output, lambda p: ds.to_netcdf(p, engine="h5netcdf"), what="lobe")
     if args.plot:

@@ -66,6 +66,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     num.add_argument("--model", choices=_types.MODEL_CHOICES, default="rr",
                      help="normalised form (rr, default) or the paper-literal H.Q form, as for "
                           "'scatterkit brdf'")
+    num.add_argument("--polarization", choices=_types.TREATMENT_CHOICES, default=None,
+                     help="polarisation and obliquity treatment, as for 'scatterkit brdf' "
+                          "(default auto)")
     num.add_argument("--window", choices=_types.WINDOW_CHOICES,
                      default="hann", help="window of the reflected field (default hann)")
     num.add_argument("--rtol", type=_types.number(0, 1, lo_open=True, hi_open=True),
@@ -163,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
                              resolution=args.resolution, kernel=args.kernel, model=args.model,
                              window=args.window, rtol=args.rtol,
                              sources_per_chunk=args.sources_per_chunk,
+                             polarization=args.polarization,
                              scheduler=args.scheduler, workers=args.workers,
                              connect_timeout_s=args.connect_timeout,
                              keep_parts=args.keep_parts, progress=tick, **kw)

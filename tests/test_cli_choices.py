@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from scatterkit import flatland, heightmap, lobe, source, synth
+from scatterkit import flatland, heightmap, lobe, source, synth, treatment
 from scatterkit.cli.main import build_parser
 
 
@@ -36,6 +36,8 @@ def _choices(command: str, option: str) -> list[str]:
     ("brdf", "--model", list(lobe.MODELS)),
     ("table", "--model", list(lobe.MODELS)),
     ("brdf", "--method", [*lobe.BRDF_METHODS, "geometric"]),
+    ("brdf", "--polarization", list(treatment.TREATMENTS)),
+    ("table", "--polarization", list(treatment.TREATMENTS)),
     ("synth", "kind", list(synth.SYNTH_METHODS)),
     ("flatland", "--source-mapping", list(flatland.SOURCE_MAPPINGS)),
 ])

@@ -82,9 +82,20 @@ from .regime import (
     regime_summary,
 )
 from .response import FrequencyResponse
+from .treatment import (
+    SurfaceShadowing,
+    check_treatment,
+    combine,
+    first_order_part,
+    first_order_weight,
+    kirchhoff_weight,
+    outgoing_angles,
+    window_height_statistics,
+)
 
 __all__ = [
     "BRDF_METHODS",
+    "DEFAULT_POLARIZATION",
     "MODELS",
     "Lobe",
     "brdf",
@@ -96,6 +107,8 @@ __all__ = [
 ]
 
 MODELS = ("rr", "paper")
+#: Polarisation treatment of :func:`brdf` by default (:data:`scatterkit.treatment.TREATMENTS`).
+DEFAULT_POLARIZATION = "auto"
 
 
 def direction_grid(resolution: int) -> tuple[np.ndarray, np.ndarray]:
@@ -176,6 +189,141 @@ def _obliquity_factor(
     hq = hmat @ q
     tr = np.einsum("...ij,...ij->...", hq, np.conj(hq)).real
     return tr / (2.0 * math.cos(theta_i) * np.maximum(ez, 1e-300))
+
+
+# -- polarisation treatments (issue 15; scatterkit.treatment) ------------------------------------
+class _Treatment:
+    """Per-direction factors of a treatment (:mod:`scatterkit.treatment`) for one lobe.
+
+    ``"church"`` is :func:`_obliquity_factor` alone (the routes keep their own code for it);
+    ``"kirchhoff"`` is :func:`scatterkit.polarization.kirchhoff_factor` times the patch's Smith
+    shadowing-masking (:class:`scatterkit.treatment.SurfaceShadowing`); ``"auto"`` splits the
+    lobe with the first-order spectrum :math:`I_1=e^{-g}\\gamma^2S_h`
+    (:func:`scatterkit.treatment.combine`).
+    """
+
+    def __init__(self, resp: FrequencyResponse, polarization: str, model: str,
+                 u_hat: np.ndarray, v_hat: np.ndarray) -> None:
+        check_treatment(polarization)
+        self.name, self.model = polarization, model
+        self.theta_i, self.phi_i = resp.theta_i_rad, resp.phi_i_rad
+        self.u_hat, self.v_hat = u_hat, v_hat
+        fld = resp.field
+        self.hbar, self.sigma = window_height_statistics(fld.heights_m, fld.weights)
+        self.shadowing = None if polarization == "church" else _surface_shadowing(resp)
+        self.height_acorr = (_first_order_autocorrelation(resp, self.hbar)
+                             if polarization == "auto" else None)
+
+    def factors(self, ex: np.ndarray, ey: np.ndarray, eps: complex
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Church's factor and the Kirchhoff factor times G (None for "church")."""
+        church = _obliquity_factor(self.model, self.theta_i, ex, ey, eps, self.u_hat, self.v_hat)
+        if self.shadowing is None:
+            return church, None
+        from .polarization import kirchhoff_factor
+
+        theta_o, phi_o = outgoing_angles(ex, ey, self.u_hat, self.v_hat)
+        kirch = kirchhoff_factor(self.theta_i, theta_o, phi_o, eps) * self.shadowing.factor(
+            self.theta_i, self.phi_i, ex, ey)
+        return church, kirch
+
+    def first(self, sh: np.ndarray | None, gamma: np.ndarray) -> np.ndarray | None:
+        """:math:`I_1` from the smoothed height spectrum :math:`S_h` (m^6), m^4."""
+        return None if sh is None else first_order_weight(gamma, self.sigma) * sh
+
+    def weight(self, gamma: np.ndarray) -> np.ndarray | float:
+        return kirchhoff_weight(gamma, self.sigma) if self.name == "auto" else 1.0
+
+    def values(self, total: np.ndarray, first: np.ndarray | None, gamma: np.ndarray,
+               ex: np.ndarray, ey: np.ndarray, eps: complex
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Factor times spectrum, its first-order part, and the derivatives of the value with
+        respect to S and to I_1 (for the error estimate)."""
+        church, kirch = self.factors(ex, ey, eps)
+        wk = self.weight(gamma)
+        val = combine(self.name, total, first, church, kirch, 1.0, weight=wk)
+        one = first_order_part(self.name, total, first, church)
+        mix = (1.0 - wk) * church + wk * kirch
+        if first is None:
+            return val, one, mix, np.zeros_like(val)
+        below = np.clip(first, 0.0, None) < np.clip(total, 0.0, None)
+        return val, one, np.where(below, mix, church), np.where(below, np.abs(church - mix), 0.0)
+
+    def split(self, total: np.ndarray, first: np.ndarray | None
+              ) -> tuple[np.ndarray | float, np.ndarray]:
+        """Bins' spectrum split into min(I_1, S) and max(S - I_1, 0)."""
+        s = np.clip(total, 0.0, None)
+        if first is None:
+            return 0.0, s
+        f = np.clip(first, 0.0, None)
+        return np.minimum(f, s), np.maximum(s - f, 0.0)
+
+    def albedo_parts(self, one: Any, rest: np.ndarray, gamma: np.ndarray, ex: np.ndarray,
+                     ey: np.ndarray, eps: complex) -> np.ndarray:
+        """Sums of the factors times the two parts: first-order (material, conductor), rest
+        (conductor, material), unnormalised (multiply by df_x df_y / A_w)."""
+        wk = self.weight(gamma)
+        sums = []
+        for e in (eps, PEC_EPS):
+            church, kirch = self.factors(ex, ey, e)
+            mix = (1.0 - wk) * church + wk * kirch
+            sums.append((float(np.sum(church * one)), float(np.sum(mix * rest))))
+        return np.array([sums[0][0], sums[1][0], sums[1][1], sums[0][1]])
+
+
+def _lag_sum_at(resp: FrequencyResponse, acorr: np.ndarray, mu: np.ndarray | None,
+                fx: np.ndarray, fy: np.ndarray, max_work: float) -> np.ndarray | None:
+    """Direct Fourier sum of a half-plane autocorrelation (times ``mu``) at frequencies
+    (fx, fy) (cycles/m): the smoothed spectrum there without interpolation, as
+    :func:`_evaluate_exact` sums it; over the tensor grid of the distinct coordinates when that
+    is cheaper; None if the work (multiply-adds) would exceed ``max_work``."""
+    if fx.size == 0:
+        return np.zeros(0)
+    ry, dy, dx, wcol = _lag_sum_setup(resp)
+    a = acorr[ry][:, :dx.size]
+    if mu is not None:
+        a = a * mu[ry][:, :dx.size]
+    ux, ix = np.unique(fx, return_inverse=True)
+    uy, iy = np.unique(fy, return_inverse=True)
+    tensor_work = uy.size * a.size + uy.size * dx.size * ux.size
+    point_work = 2 * fx.size * a.size
+    if min(tensor_work, point_work) > max_work:
+        return None
+    if tensor_work <= point_work:
+        t = np.exp(-2j * math.pi * np.multiply.outer(uy, dy)) @ a
+        px = np.exp(-2j * math.pi * np.multiply.outer(dx, ux)) * wcol[:, None]
+        return (t @ px).real[iy, ix]
+    out = np.empty(fx.size)
+    step = max(1, int(2e7 // a.size))
+    for i in range(0, fx.size, step):
+        py = np.exp(-2j * math.pi * np.multiply.outer(fy[i:i + step], dy))
+        px = np.exp(-2j * math.pi * np.multiply.outer(fx[i:i + step], dx)) * wcol[None, :]
+        out[i:i + step] = np.einsum("pr,rc,pc->p", py, a, px, optimize=True).real
+    return out
+
+
+def _surface_shadowing(resp: FrequencyResponse) -> SurfaceShadowing:
+    """The patch's Smith shadowing table (cached on the response: source-independent)."""
+    key = "surface_shadowing"
+    if key not in resp._cache:
+        fld = resp.field
+        resp._cache[key] = SurfaceShadowing(fld.heights_m, fld.weights, fld.pitch_x_m,
+                                            fld.pitch_y_m, azimuth0_rad=resp.phi_i_rad)
+    return resp._cache[key]
+
+
+def _first_order_autocorrelation(resp: FrequencyResponse, hbar: float) -> np.ndarray:
+    """Half-plane autocorrelation of the windowed heights ``ihfft2(|F{w (h - hbar)}|^2)``, m^6
+    (the layout of :meth:`FrequencyResponse.window_autocorrelation`; cached). Smoothed by the
+    source coherence it is the first-order spectrum :math:`S_h` of the "auto" treatment; the
+    window-weighted mean ``hbar`` is removed so that it holds no specular peak."""
+    key = "first_order_autocorrelation"
+    if key not in resp._cache:
+        fld = resp.field
+        spec = _fft.fft2(fld.weights * (fld.heights_m - hbar), s=resp.fft_shape)
+        spec *= fld.pitch_x_m * fld.pitch_y_m
+        resp._cache[key] = _fft.ihfft2(spec.real * spec.real + spec.imag * spec.imag)
+    return resp._cache[key]
 
 
 def _lagrange4(t: np.ndarray) -> np.ndarray:
@@ -628,6 +776,7 @@ def _evaluate_levels(
     progress: Any = None,
     interpolation: str = "cubic",
     refine: int = 1,
+    polarization: str = "church",
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     r"""Fast route: the lobe split into its coherent part and the levels' residual part.
 
@@ -699,6 +848,10 @@ def _evaluate_levels(
     wa = resp.window_autocorrelation()
     wspec = resp.window_spectrum()
     w_rms = float(np.linalg.norm(np.abs(wspec) ** 2)) / math.sqrt(wspec.size)
+    # polarisation treatment (issue 15): "church" keeps the code below as it is
+    treat = _Treatment(resp, polarization, model, u_hat, v_hat)
+    first_part = np.full((n_wl, n_pts), np.nan)
+    parts = np.zeros((4, n_wl))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         rows = _disk_box(my, dfy, lam, omega_t[1], guard)
@@ -866,6 +1019,15 @@ def _evaluate_levels(
             np.maximum(c2_pt, 1e-300))
         total_box = combined + c2_box * coh_box
         np.maximum(total_box, 0.0, out=total_box)  # round-off and interpolation undershoot
+        sh_box = sh_pt = sh_err = None
+        if treat.height_acorr is not None:  # "auto": the first-order spectrum S_h (no gamma)
+            sh_grid, scratch = _smooth_rows(treat.height_acorr, mu, scratch, big, resp.fft_shape,
+                                            rows, (my, mx))
+            sh_box = sh_grid[:, cols]
+            sh_pt, sh_err = _interpolate_with_error(sh_box, py, px, interpolation)
+            if grazing.size:
+                g6, g4, _ = _kernels.interpolate_pair(sh_grid, py[grazing], gpx, False)
+                sh_pt[grazing], sh_err[grazing] = g6, np.abs(g6 - g4)
         # hemispherical integral: the obliquity factor is smooth, take it per tile of at most
         # 0.03 in direction cosine (it is linear to 1e-4 there)
         block = int(min(8, max(1, 0.03 // (lam * max(dfx, dfy)))))
@@ -882,6 +1044,15 @@ def _evaluate_levels(
         white[il] = float(np.sum(wfac)) * dfx * dfy / fld.area_w_m2
         facet[il] = float(np.sum(wfac * facet_reflectance(omega_t, tx_, ty_, complex(eps[il])))
                           ) * dfx * dfy / fld.area_w_m2
+        if treat.name != "church":  # the treatment's albedo, its parts per tile
+            one_b, rest_b = treat.split(total_box, treat.first(sh_box, bgamma))
+            one_t = 0.0 if np.isscalar(one_b) else _block_sum(one_b * inside, block)[tiles]
+            rest_t = _block_sum(rest_b * inside, block)[tiles]
+            gam_t = k * (cos_i + np.sqrt(np.clip(1.0 - tx_ * tx_ - ty_ * ty_, 0.0, None)))
+            parts[:, il] = treat.albedo_parts(one_t, rest_t, gam_t, tx_, ty_, complex(eps[il])
+                                              ) * dfx * dfy / fld.area_w_m2
+            albedo[il] = parts[0, il] + parts[3, il]
+            white[il] = parts[1, il] + parts[2, il]
         vals = c2_pt * coh_pt + res_pt
         err = (ERROR_SAFETY * (c2_pt * coh_err + res_err + np.abs(gam_err))
                + np.abs(floor_pt) + eps64 * (np.abs(c2_pt * coh_pt) + np.abs(res_pt)))
@@ -894,8 +1065,37 @@ def _evaluate_levels(
             rel = np.where(vals > 0, err / vals, np.inf)
         # a value clamped at zero: the error is at most the estimate itself
         rel_error[il, idx] = rel
-    return out, albedo, {"rel_error": rel_error, "counts": counts, "white_albedo": white,
-                         "facet_albedo": facet}
+        if treat.name != "church":
+            if sh_pt is not None:  # "auto": direct sums where S_h's interpolation matters
+                fow = first_order_weight(gamma_pt, treat.sigma)
+                need_h = np.flatnonzero(ERROR_SAFETY * fow * sh_err
+                                        > DIRECT_RESIDUAL_FRACTION * np.maximum(vals, 1e-300))
+                take = need_h.size
+                while take:
+                    sel = need_h[:take]
+                    done_h = _lag_sum_at(resp, treat.height_acorr, mu, fx0[idx][sel],
+                                         fy0[idx][sel], budget_r)
+                    if done_h is not None:
+                        sh_pt[sel], sh_err[sel] = done_h, 0.0
+                        counts["first_order_direct_points"] = counts.get(
+                            "first_order_direct_points", 0) + int(sel.size)
+                        break
+                    take //= 2
+            first = treat.first(sh_pt, gamma_pt)
+            val, one, d_s, d_1 = treat.values(vals, first, gamma_pt, ex[idx], ey[idx],
+                                              complex(eps[il]))
+            scale_pt = lam * lam * fld.area_w_m2
+            out[il, idx] = val / scale_pt
+            first_part[il, idx] = one / scale_pt
+            err_v = d_s * err + (0.0 if first is None else
+                                 d_1 * first_order_weight(gamma_pt, treat.sigma) * sh_err)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rel_error[il, idx] = np.where(val > 0, err_v / val, np.inf)
+    extras = {"rel_error": rel_error, "counts": counts, "white_albedo": white,
+              "facet_albedo": facet}
+    if treat.name != "church":
+        extras.update(first_part=first_part, albedo_parts=parts)
+    return out, albedo, extras
 
 
 # -- brute force ------------------------------------------------------------------------------
@@ -909,7 +1109,8 @@ EXACT_ALBEDO_MAX_WORK = 4e9
 
 
 def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.ndarray,
-                  eps: np.ndarray, kernel: str, model: str
+                  eps: np.ndarray, kernel: str, model: str, treat: _Treatment | None = None,
+                  parts: np.ndarray | None = None,
                   ) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
     r"""Directional-hemispherical reflectance with each FFT bin at its own :math:`\gamma`.
 
@@ -925,7 +1126,10 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
 
     Returns the albedo per wavelength, the reason if it was not computed (else ""), the
     albedo of the same lobe for a perfect conductor (white furnace) and that lobe weighted
-    by Fresnel's reflectance at the facet (NaN if skipped).
+    by Fresnel's reflectance at the facet (NaN if skipped). With a treatment other than
+    Church's (``treat``) the albedo and the white albedo are the treatment's, and ``parts``
+    (4, n_wavelengths) receives its first-order and other albedos
+    (:meth:`_Treatment.albedo_parts`).
     """
 
     fld = resp.field
@@ -940,6 +1144,8 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
     nt = EXACT_ALBEDO_TERMS
     n_ffts = centres.size * (nt + 2 * nt - 1) + centres.size * wavelengths_m.size * (2 * nt - 1)
     if n_ffts * my * mx * math.log2(my * mx) > EXACT_ALBEDO_MAX_WORK:
+        if parts is not None:
+            parts[:] = np.nan
         return (np.full(wavelengths_m.size, np.nan),
                 f"exact albedo skipped: {n_ffts} transforms of {my}x{mx} exceed the limit",
                 np.full(wavelengths_m.size, np.nan), np.full(wavelengths_m.size, np.nan))
@@ -950,6 +1156,8 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
     albedo = np.zeros(wavelengths_m.size)
     white = np.zeros(wavelengths_m.size)
     facet = np.zeros(wavelengths_m.size)
+    other = treat is not None and treat.name != "church"
+    sh_full: dict[int, np.ndarray] = {}  # "auto": the first-order spectrum per wavelength
     hpow = [np.ones_like(fld.heights_m)]
     for n in range(1, nt):
         hpow.append(hpow[-1] * (-1j * fld.heights_m) / n)
@@ -996,8 +1204,20 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
             white[il] += float(np.sum(wfac))
             facet[il] += float(np.sum(wfac * facet_reflectance(omega_t, bx, by,
                                                                complex(eps[il]))))
+            if other:
+                first = None
+                if treat.height_acorr is not None:
+                    if il not in sh_full:
+                        ha = treat.height_acorr
+                        sh_full[il] = _fft.hfft2(ha if mu is None else ha * mu, s=(my, mx))
+                    first = treat.first(sh_full[il][mine], gam[mine])
+                one, rest = treat.split(s_val, first)
+                parts[:, il] += treat.albedo_parts(one, rest, gam[mine], bx, by, complex(eps[il]))
     dfx, dfy = 1.0 / (mx * fld.pitch_x_m), 1.0 / (my * fld.pitch_y_m)
     norm = dfx * dfy / fld.area_w_m2
+    if other:
+        parts *= norm
+        return parts[0] + parts[3], "", parts[1] + parts[2], facet * norm
     return albedo * norm, "", white * norm, facet * norm
 
 
@@ -1014,6 +1234,7 @@ def _evaluate_exact(
     progress: Any = None,
     interpolation: str = "cubic",
     refine: int = 1,
+    polarization: str = "church",
 ) -> tuple[np.ndarray, np.ndarray]:
 
     from .source import coherence_function
@@ -1045,6 +1266,8 @@ def _evaluate_exact(
     rel_error = np.full((wavelengths_m.size, ex.size), np.nan)
     r2 = ex * ex + ey * ey
     cell = fld.pitch_x_m * fld.pitch_y_m
+    treat = _Treatment(resp, polarization, model, u_hat, v_hat)  # issue 15
+    first_part = np.full((wavelengths_m.size, ex.size), np.nan)
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         mu = np.ones_like(rad) if ratio == 0 else coherence_function(k * ratio * rad,
@@ -1070,6 +1293,16 @@ def _evaluate_exact(
             fac = _obliquity_factor(model, theta_i, ex[ip:ip + 1], ey[ip:ip + 1],
                                     complex(eps[il]), u_hat, v_hat)[0]
             out[il, ip] = fac * max(s_val, 0.0) / (lam * lam * fld.area_w_m2)
+            if treat.name != "church":
+                first = None
+                if treat.height_acorr is not None:
+                    sh = float(np.real(phase_y @ (treat.height_acorr * mu) @ phase_x))
+                    first = treat.first(np.array([sh]), np.array([gamma]))
+                val, one, _, _ = treat.values(np.array([max(s_val, 0.0)]), first,
+                                              np.array([gamma]), ex[ip:ip + 1], ey[ip:ip + 1],
+                                              complex(eps[il]))
+                out[il, ip] = val[0] / (lam * lam * fld.area_w_m2)
+                first_part[il, ip] = one[0] / (lam * lam * fld.area_w_m2)
             # round-off of the three float64 transforms: eps sqrt(log2 n) times the rms of
             # the power spectrum (Parseval), a few times over
             noise = 4.0 * np.finfo(float).eps * math.sqrt(math.log2(my * mx)) * float(
@@ -1077,10 +1310,15 @@ def _evaluate_exact(
             rel_error[il, ip] = noise / s_val if s_val > 0 else np.inf
         if progress is not None:
             progress()
+    parts = np.zeros((4, wavelengths_m.size))
     albedo, reason, white, facet = _exact_albedo(resp, ratio=ratio, wavelengths_m=wavelengths_m,
-                                                 eps=eps, kernel=kernel, model=model)
-    return out, albedo, {"rel_error": rel_error, "counts": {"albedo_skipped": reason},
-                         "white_albedo": white, "facet_albedo": facet}
+                                                 eps=eps, kernel=kernel, model=model,
+                                                 treat=treat, parts=parts)
+    extras = {"rel_error": rel_error, "counts": {"albedo_skipped": reason},
+              "white_albedo": white, "facet_albedo": facet}
+    if treat.name != "church":
+        extras.update(first_part=first_part, albedo_parts=parts)
+    return out, albedo, extras
 
 
 #: Evaluation methods of the lobe (see the module docstring).
@@ -1101,6 +1339,7 @@ def evaluate(
     refine: int | None = None,
     progress: Any = None,
     normalise_energy: bool = False,
+    polarization: str = "church",
 ) -> Lobe:
     """Evaluate the BRDF of a prepared patch for one source at a list of directions.
 
@@ -1133,7 +1372,15 @@ def evaluate(
         energy of the tangent-plane model (:func:`scatterkit.regime.energy_normalisation`).
         Default False
         here (the discretised Eq. 44 itself); :func:`brdf` does it by default. The white
-        albedo is in ``diagnostics["white_albedo"]`` either way.
+        albedo is in ``diagnostics["white_albedo"]`` either way. With the treatments other
+        than ``"church"`` it is the energy compensation of
+        :func:`scatterkit.treatment.energy_compensation` instead (the flatland engine's rule,
+        applied to the non-first-order part; ``diagnostics["energy_compensation"]``).
+    polarization : {"church", "auto", "kirchhoff"}
+        Polarisation and obliquity treatment (:mod:`scatterkit.treatment`): Church's
+        :math:`C\\bar Q` (default here: Eq. 44 as the paper writes it), the tangent-plane factor
+        with the patch's Smith shadowing-masking, or their bridge by the Rayleigh parameter
+        (the default of :func:`brdf`).
 
     Returns
     -------
@@ -1143,6 +1390,7 @@ def evaluate(
         raise ScatterkitValueError(f"unknown model {model!r}; expected one of {MODELS}")
     if method not in BRDF_METHODS:
         raise ScatterkitValueError(f"unknown method {method!r}; expected {tuple(BRDF_METHODS)}")
+    check_treatment(polarization)
     ratio = float(source_ratio)
     if not (0.0 <= ratio < 1.0):
         raise ScatterkitValueError(
@@ -1167,6 +1415,7 @@ def evaluate(
     values, albedo, extras = BRDF_METHODS[method](
         response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
         model=model, progress=progress, interpolation=interpolation, refine=refine,
+        polarization=polarization,
     )
     from .polarization import fresnel_reflectance
 
@@ -1176,16 +1425,40 @@ def evaluate(
     counts = dict(extras["counts"])
     white = np.asarray(extras.get("white_albedo", np.full(wl.size, np.nan)), dtype=float)
     facet = np.asarray(extras.get("facet_albedo", np.full(wl.size, np.nan)), dtype=float)
-    scale = (energy_normalisation(albedo, white, facet) if normalise_energy
-             else np.ones(wl.size))
-    values = values / scale[:, None]
-    albedo = albedo / scale
-    spec = spec / scale  # the coherent part of the lobe is scaled with it
+    if polarization == "church":
+        scale = (energy_normalisation(albedo, white, facet) if normalise_energy
+                 else np.ones(wl.size))
+        values = values / scale[:, None]
+        albedo = albedo / scale
+        spec = spec / scale  # the coherent part of the lobe is scaled with it
+    else:  # issue 15: the flatland engine's compensation of the non-first-order part
+        values, albedo, spec, comp = _compensate(extras, values, albedo, spec,
+                                                 normalise_energy)
+        counts.update(comp)
+        scale = np.ones(wl.size)  # no white-furnace division
     counts.update(white_albedo=white, facet_albedo=facet, energy_normalisation=scale,
-                  energy_normalised_wavelengths=int(np.sum(scale > 1.0)))
+                  energy_normalised_wavelengths=int(np.sum(scale > 1.0)),
+                  polarization_treatment=polarization)
     return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0,
                 rel_error=extras["rel_error"], diagnostics=counts)
+
+
+def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.ndarray,
+                enabled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Energy compensation of a non-Church lobe (:func:`scatterkit.treatment.
+    energy_compensation`): the first-order part as it is, the rest times the factor."""
+    from .treatment import energy_compensation
+
+    parts = extras["albedo_parts"]
+    comp = energy_compensation(parts[1], parts[2], parts[3])
+    factor = comp["factor"] if enabled else np.ones(albedo.size)
+    first = np.nan_to_num(extras["first_part"], nan=0.0)
+    values = first + factor[:, None] * (values - first)
+    albedo = parts[0] + factor * (albedo - parts[0])
+    return values, albedo, spec * factor, {
+        "energy_compensation": factor, "energy_compensation_nu": comp["nu"],
+        "mean_reflectance": comp["mean_reflectance"], "first_order_albedo": parts[0]}
 
 
 def level_pairs(resp: FrequencyResponse, wavelengths_m: Any) -> np.ndarray:
@@ -1289,6 +1562,7 @@ def brdf(
     response: FrequencyResponse | None = None,
     progress: bool = False,
     normalise_energy: bool = True,
+    polarization: str = DEFAULT_POLARIZATION,
 ) -> Any:
     """BRDF of a surface patch under a natural source, as an xarray Dataset (Eqs. 42-44).
 
@@ -1338,7 +1612,17 @@ def brdf(
         perfect conductor exceeds 1 (Church's factor beyond its validity), the lobe keeps its
         shape and takes the energy of the tangent-plane model, Fresnel's reflectance at the
         facet averaged over the conductor's normalised lobe (:func:`scatterkit.regime.
-        energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``).
+        energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``). With
+        the treatments other than ``"church"``: the energy compensation of the flatland
+        engine (:func:`scatterkit.treatment.energy_compensation`; variable
+        ``energy_compensation``).
+    polarization : {"auto", "church", "kirchhoff"}
+        Polarisation and obliquity treatment (:mod:`scatterkit.treatment`, default
+        :data:`DEFAULT_POLARIZATION`): ``"church"`` is the paper's first-order factor
+        :math:`C\\bar Q`, ``"kirchhoff"`` the tangent-plane factor (Fresnel at the half-vector
+        facet) with the patch's own Smith shadowing-masking, ``"auto"`` their bridge by the
+        Rayleigh parameter (Church's factor on the first-order part of the spectrum). Attribute
+        ``polarization_treatment``; measured in docs/regime-map.md.
 
     Returns
     -------
@@ -1362,10 +1646,11 @@ def brdf(
     # route when the wave route cannot run (SteepSurfaceError); None continues below ---------
     from .geometric import route
 
+    check_treatment(polarization)
     routed = route(brdf, surface, source, method=method, response=response, material=material,
                    wavelengths=wavelengths, resolution=resolution, directions=directions,
                    model=model, window=window, rtol=rtol, refine=refine, progress=progress,
-                   normalise_energy=normalise_energy)
+                   normalise_energy=normalise_energy, polarization=polarization)
     if routed is not None:
         return routed
     # -- end of the route hook ------------------------------------------------------------------
@@ -1418,13 +1703,14 @@ def brdf(
     try:
         lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
                         eps=eps, kernel=source.kernel, model=model, method=method,
-                        refine=refine, progress=tick, normalise_energy=normalise_energy)
+                        refine=refine, progress=tick, normalise_energy=normalise_energy,
+                        polarization=polarization)
     finally:
         stop()
     resolvable = _resolvable_fraction(lobe.valid, ex, ey)
     _sampling_warnings(surface, resolvable, wl, theta_i, window)
     regime = lobe_regime_checked(surface, theta_i, wl, lobe, height_rms_m=response.field.sigma_m,
-                                 source=source)
+                                 source=source, treatment=polarization)
     spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
     values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
     xyz = brdf_to_xyz(values, sampling, spectrum)
@@ -1442,6 +1728,7 @@ def brdf(
         "coherence_radius_550nm_m": d_c,
         "material": mat.name,
         "model": model,
+        "polarization_treatment": polarization,
         "method": method,
         "window": window,
         "rtol": rtol,
@@ -1620,7 +1907,9 @@ def lobe_summary(ds: Any) -> str:
     size = min(ds.attrs["patch_size_x_m"], ds.attrs["patch_size_y_m"])
     lines = [
         f"wrote lobe: {ds.brdf.shape} (wavelength x v x u), model {ds.attrs['model']}, "
-        f"window {ds.attrs['window']}",
+        + (f"polarisation treatment {ds.attrs['polarization_treatment']}, "
+           if "polarization_treatment" in ds.attrs else "")
+        + f"window {ds.attrs['window']}",
         f"albedo at {wl[mid] * 1e9:.0f} nm: {albedo:.4f} (specular {spec:.4f}, "
         f"{100 * spec / albedo if albedo else 0:.1f} %)",
         f"albedo over the band: {float(ds.albedo.min()):.4f} .. {float(ds.albedo.max()):.4f}",

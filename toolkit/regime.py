@@ -252,8 +252,8 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
         The rms height the engine uses (window-weighted), m.
     source_radius_m, source_distance_m : float
         Source radius and distance, m (for the far-field check).
-    treatment : str
-        Polarisation treatment of the engine (the 2-D engine uses Church's factor).
+    treatment : {"church", "auto", "kirchhoff"}
+        Polarisation treatment of the lobe (the regime map's rows of that treatment).
 
     Returns
     -------
@@ -325,8 +325,9 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
             f"regime: the model's expected error here is {100 * err:.0f} % (rms slope "
             f"{attrs['regime_rms_slope_gaussian']:.2f}, Rayleigh parameter "
             f"{attrs['regime_rayleigh_parameter']:.2f}, theta_i "
-            f"{math.degrees(theta_i_rad):.0f} deg; docs/regime-map.md): Church's first-order "
-            "factor is outside its validity")
+            f"{math.degrees(theta_i_rad):.0f} deg; docs/regime-map.md): "
+            + ("Church's first-order factor is outside its validity" if treatment == "church"
+               else f"the {treatment!r} polarisation treatment is outside its validity"))
     if math.pi * fresnel > FAR_FIELD_PHASE_RAD and blur > CURVATURE_BLUR_FRACTION:
         notes.append(
             f"regime: far field not reached: the wavefront-curvature phase at the patch edge is "
@@ -438,6 +439,24 @@ def energy_attrs(diagnostics: dict[str, Any], albedo: Any) -> dict[str, Any]:
     scale = np.asarray(diagnostics.get("energy_normalisation", np.ones(1)), dtype=np.float64)
     white = np.asarray(diagnostics.get("white_albedo", np.full(1, np.nan)), dtype=np.float64)
     a = np.asarray(albedo, dtype=np.float64)
+    comp = diagnostics.get("energy_compensation")
+    if comp is not None:  # issue 15: the treatments other than Church's
+        comp = np.asarray(comp, dtype=np.float64)
+        white = np.asarray(diagnostics.get("white_albedo", np.full(1, np.nan)), dtype=float)
+        return {
+            "energy_normalisation_method": (
+                "energy compensation (the flatland engine's rule, scatterkit.treatment."
+                "energy_compensation): the non-first-order part of each wavelength multiplied "
+                "so that a perfect conductor keeps its energy (variables white_albedo, "
+                "energy_compensation; docs/regime-map.md)"),
+            "energy_normalised_wavelengths": 0,
+            "energy_normalisation_max": 1.0,
+            "energy_compensation_min": float(comp.min()) if comp.size else 1.0,
+            "energy_compensation_max": float(comp.max()) if comp.size else 1.0,
+            "white_albedo_max": float(np.nanmax(white)) if np.isfinite(white).any()
+            else math.nan,
+            "albedo_above_one_count": int(np.sum(a > 1.0)),
+        }
     return {
         "energy_normalisation_method": (
             "white furnace: each wavelength divided by the albedo of the same lobe for a "
@@ -461,6 +480,11 @@ def energy_variables(diagnostics: dict[str, Any]) -> dict[str, Any]:
         out["energy_normalisation"] = (
             "wavelength", np.asarray(diagnostics["energy_normalisation"], dtype=float),
             {"units": "1", "long_name": "factor the lobe was divided by (1: none)"})
+    if "energy_compensation" in diagnostics:
+        out["energy_compensation"] = (
+            "wavelength", np.asarray(diagnostics["energy_compensation"], dtype=float),
+            {"units": "1", "long_name": "factor on the non-first-order part of the lobe "
+             "(energy compensation; 1: none)"})
     return out
 
 
@@ -475,6 +499,12 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
             f"tangent-plane energy at {n} wavelength(s), divided by up to "
             f"{attrs['energy_normalisation_max']:.4f} (variables white_albedo, "
             "energy_normalisation)")
+    if "energy_compensation_min" in attrs:
+        lines.append(
+            f"energy: compensation of the non-first-order part x"
+            f"{attrs['energy_compensation_min']:.4f}..{attrs['energy_compensation_max']:.4f} "
+            f"(white albedo before it up to {attrs['white_albedo_max']:.4f}; variable "
+            "energy_compensation)")
     if int(attrs.get("albedo_above_one_count", 0)):
         lines.append(f"energy: albedo above 1 at {attrs['albedo_above_one_count']} "
                      "wavelength(s)")
@@ -482,7 +512,8 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
 
 
 def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lobe: Any, *,
-                        height_rms_m: float, source: Any) -> dict[str, Any]:
+                        height_rms_m: float, source: Any,
+                        treatment: str = "church") -> dict[str, Any]:
     """:func:`lobe_regime` for a lobe of :func:`scatterkit.lobe.evaluate`, with its warnings
     (:class:`RegimeWarning`) issued, one per condition, and one where the albedo still
     exceeds 1 or the energy was normalised."""
@@ -490,7 +521,8 @@ def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lo
 
     attrs, notes = lobe_regime(surface, theta_i_rad, wavelengths_m, height_rms_m=height_rms_m,
                                source_radius_m=float(source.radius_m),
-                               source_distance_m=float(source.distance_m))
+                               source_distance_m=float(source.distance_m),
+                               treatment=treatment)
     scale = np.asarray(lobe.diagnostics.get("energy_normalisation", np.ones(1)), dtype=float)
     white = np.asarray(lobe.diagnostics.get("white_albedo", np.ones(1)), dtype=float)
     if np.any(scale != 1.0):

@@ -405,6 +405,9 @@ class TableSpec:
         Direction-cosine samples per axis.
     kernel, model, window : str
         Source kernel, BRDF model, field window (see :func:`scatterkit.lobe.brdf`).
+    polarization : str
+        Polarisation treatment (:data:`scatterkit.treatment.TREATMENTS`; default that of
+        :func:`scatterkit.lobe.brdf`).
     rtol : float
         Target relative error of the fast route.
     sources_per_chunk : int
@@ -428,6 +431,7 @@ class TableSpec:
     window: str = "hann"
     rtol: float = 0.01
     sources_per_chunk: int = 0
+    polarization: str = "auto"
 
     @property
     def eps(self) -> np.ndarray:
@@ -569,7 +573,8 @@ def compute_chunk(hm: Any, spec: TableSpec, i_theta: int, sources: Sequence[int]
             resp = _response_for(hm, digest, spec, i_theta)
             lobe = evaluate(resp, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
                             eps=eps, kernel=spec.kernel, model=spec.model,
-                            normalise_energy=True)  # as scatterkit.brdf (white furnace)
+                            normalise_energy=True,  # as scatterkit.brdf (white furnace)
+                            polarization=spec.polarization)
             out[n] = lobe.brdf.reshape(wl.size, res, res)
             err[n] = lobe.rel_error.reshape(wl.size, res, res)
             albedo[n] = lobe.albedo
@@ -744,10 +749,16 @@ def make_spec(
     window: str = "hann",
     rtol: float = 0.01,
     sources_per_chunk: int | None = None,
+    polarization: str | None = None,
 ) -> TableSpec:
     """Build and check a :class:`TableSpec` (arguments as :func:`brdf_table`)."""
+    from .lobe import DEFAULT_POLARIZATION
     from .materials import Material
     from .spectra import SpectralSampling
+    from .treatment import check_treatment
+
+    polarization = DEFAULT_POLARIZATION if polarization is None else polarization
+    check_treatment(polarization)
 
     if (source_ratio is None) == (source_distance_m is None):
         raise ScatterkitValueError(
@@ -786,7 +797,7 @@ def make_spec(
         eps_real=tuple(float(e) for e in eps.real), eps_imag=tuple(float(e) for e in eps.imag),
         material=mat.name, spectrum=str(spectrum or "D65"), resolution=int(resolution),
         kernel=kernel, model=model, window=window, rtol=float(rtol),
-        sources_per_chunk=0 if per >= n_src else per,
+        sources_per_chunk=0 if per >= n_src else per, polarization=str(polarization),
     )
 
 
@@ -808,6 +819,7 @@ def brdf_table(
     window: str = "hann",
     rtol: float = 0.01,
     sources_per_chunk: int | None = None,
+    polarization: str | None = None,
     executor: cf.Executor | None = None,
     scheduler: str | None = None,
     workers: int | None = None,
@@ -836,8 +848,8 @@ def brdf_table(
         Source radius, metres, with ``source_distance_m``.
     source_distance_m : (n_source,) array_like, optional
         Source distances, metres (alternative to ``source_ratio``).
-    material, wavelengths, kernel, model, window, rtol
-        As :func:`scatterkit.brdf`.
+    material, wavelengths, kernel, model, window, rtol, polarization
+        As :func:`scatterkit.brdf` (``polarization``: its default when None).
     spectrum : str or Spectrum
         Illuminant of the ``brdf_luminance`` channel (default D65).
     resolution : int
@@ -885,7 +897,7 @@ def brdf_table(
                      source_distance_m=source_distance_m, material=material,
                      wavelengths=wavelengths, spectrum=spectrum, resolution=resolution,
                      kernel=kernel, model=model, window=window, rtol=rtol,
-                     sources_per_chunk=sources_per_chunk)
+                     sources_per_chunk=sources_per_chunk, polarization=polarization)
     notes = check_grid(surface, spec)
     for note in notes:
         warnings.warn(note, SamplingWarning, stacklevel=2)
@@ -1110,9 +1122,13 @@ def _assemble(output: Path, spec: TableSpec, results: dict, digest: str, hm: Any
             "source_kernel": spec.kernel,
             "material": spec.material,
             "model": spec.model,
-            "energy_normalisation_method": "white furnace, as scatterkit.brdf "
-                                           "(scatterkit.regime.energy_normalisation); "
-                                           "albedo_specular is that of the last source",
+            "polarization_treatment": spec.polarization,
+            "energy_normalisation_method": (
+                "white furnace, as scatterkit.brdf (scatterkit.regime.energy_normalisation)"
+                if spec.polarization == "church" else
+                "energy compensation of the non-first-order part, as scatterkit.brdf "
+                "(scatterkit.treatment.energy_compensation)")
+            + "; albedo_specular is that of the last source",
             "window": spec.window,
             "rtol": spec.rtol,
             "resolution": res,
