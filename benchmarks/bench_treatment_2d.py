@@ -17,6 +17,7 @@ cores).
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import time
@@ -66,7 +67,6 @@ def main() -> None:
           f"{args.realisations}, lit length {args.lit:g} lambda, perfect conductor, natural")
     u = np.linspace(-0.9995, 0.9995, 2001)
     v = np.linspace(-0.12, 0.12, 97)
-    edges = np.arange(-90.0, 90.1, 15.0)
     for sigma, ell, th in CASES:
         t0 = time.perf_counter()
         ds = gaussian_ensemble(sigma, ell, [th], eps=np.inf, realisations=args.realisations,
@@ -84,9 +84,9 @@ def main() -> None:
         e = np.concatenate([[-90.0], e, [90.0]])
         deg = np.degrees(to)
 
-        def bins_theta(p, e=e, deg=deg):
-            return np.array([np.sum(p[(deg >= a) & (deg < b)]) * dth for a, b in zip(e[:-1], e[1:],
-                                                                                      strict=True)])
+        def bins_theta(p, e=e, deg=deg, dth=dth):
+            return np.array([np.sum(p[(deg >= a) & (deg < b)]) * dth
+                             for a, b in itertools.pairwise(e)])
 
         rb = bins_theta(rig)
         fb = bins_theta(flat)
@@ -115,7 +115,7 @@ def main() -> None:
         for tr in TREATMENTS:
             per_u, albedo = acc[tr]
             b2 = np.array([np.sum(per_u[(u >= a) & (u < b)]) * du
-                           for a, b in zip(ue[:-1], ue[1:], strict=True)])
+                           for a, b in itertools.pairwise(ue)])
             print(f"  2-D {tr:9s}: albedo ratio {albedo / (np.sum(rig) * dth):.3f} "
                   f"(ridge integral {np.sum(per_u) * du / (np.sum(rig) * dth):.3f}), bins "
                   + " ".join(f"{x:.2f}" for x in (b2 / rb)[sig]))

@@ -30,7 +30,7 @@ def _cases():
         if name.suffix.lower() in (".tif", ".x3p", ".sdf", ".sur"):
             try:
                 hm = read(name)
-            except Exception as exc:  # noqa: BLE001 - report and go on
+            except Exception as exc:  # report and go on
                 print(f"# {name.name}: not read ({exc})")
                 continue
             if min(hm.shape) >= 16:
@@ -59,7 +59,7 @@ def main() -> None:
                     try:
                         ds = scatterkit.brdf(hm, src, wavelengths=[550e-9], resolution=64,
                                              polarization=tr)
-                    except Exception as exc:  # noqa: BLE001 - report and go on
+                    except Exception as exc:  # report and go on
                         print(f"| {name} | {th:g} | not computed: {exc} |")
                         break
                 secs[tr] = time.process_time() - t0

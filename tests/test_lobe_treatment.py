@@ -229,3 +229,46 @@ def test_auto_reduces_to_church_for_a_smooth_surface():
     ratio = auto.brdf[0] / church.brdf[0]
     assert np.nanmedian(np.abs(ratio - 1.0)) < 5e-3
     assert float(auto.albedo[0]) == pytest.approx(float(church.albedo[0]), rel=2e-3)
+
+
+def test_smooth_gaussian_surfaces_reduce_to_rayleigh_rice_with_the_default_treatment():
+    """tests/test_lobe.py's Rayleigh-Rice check with the "auto" treatment (same surfaces,
+    directions and bounds: its factor is Church's on the first-order part, and the Kirchhoff
+    share of the rest is 1 - exp(-g) = 2e-3)."""
+    from test_lobe import _rr_closed_form
+
+    lam, sigma, ell, th = 0.5e-6, 4e-9, 0.25e-6, math.radians(30)
+    rng = np.random.default_rng(7)
+    ex = rng.uniform(-0.95, 0.95, 3000)
+    ey = rng.uniform(-0.95, 0.95, 3000)
+    keep = (ex**2 + ey**2 < math.sin(math.radians(80)) ** 2) & (
+        (ex + math.sin(th)) ** 2 + ey**2 > math.sin(math.radians(5)) ** 2)
+    ex, ey = ex[keep], ey[keep]
+    ratios = []
+    for seed in range(12):
+        hm = synth.gaussian_random_surface((256, 256), 0.125e-6, sigma, ell, seed=seed)
+        resp = _response(hm, 30, wl=(lam, lam))
+        lobe = evaluate(resp, source_ratio=0.0, wavelengths_m=[lam], directions=(ex, ey),
+                        eps=EPS_AL, polarization="auto", normalise_energy=True)
+        ratios.append(lobe.brdf[0] / _rr_closed_form(th, ex, ey, lam, sigma, ell, EPS_AL))
+    # expected exp(-g) = 0.991..0.997 and the speckle of 12 realisations (test_lobe.py)
+    assert 0.975 < float(np.mean(ratios)) < 1.01
+
+
+def test_flat_mirror_keeps_the_fresnel_reflectance_with_the_default_treatment():
+    """Under a source of angular radius 0.05 Church's factor varies over the source image and a
+    flat mirror reflects R (1 + 7e-4) (physics.md 5.4(a)); the default treatment's energy
+    compensation gives the perfect conductor's lobe albedo 1, so the mirror keeps R."""
+    src = NaturalSource(radius_m=5e-3, distance_m=0.1, theta_i_rad=math.radians(40))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = scatterkit.brdf(HeightMap(np.zeros((128, 128)), 0.5e-6, 0.5e-6), src,
+                             material="aluminium", wavelengths=[0.5e-6], resolution=16)
+    from scatterkit.materials import Material
+
+    eps = complex(Material.resolve("aluminium").index(np.array([0.5e-6]))[0]) ** 2
+    r = float(fresnel_reflectance(math.radians(40), eps))
+    assert float(ds.white_albedo[0]) == pytest.approx(1.0007, abs=3e-4)
+    assert float(ds.albedo[0]) / r == pytest.approx(1.0, abs=2e-4)
+    assert float(ds.energy_compensation[0]) == pytest.approx(1.0 / float(ds.white_albedo[0]),
+                                                             rel=1e-9)

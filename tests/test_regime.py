@@ -130,8 +130,9 @@ def test_lobe_regime_far_field_check():
 # -- energy of the 2-D lobe (white furnace) -----------------------------------------------------
 def test_rough_aluminium_at_grazing_incidence_reflects_no_more_than_it_receives():
     """The issue's case (Gaussian aluminium, rms slope 0.3, 80 deg, near-point source): Church's
-    factor alone gives an albedo above 1; the default lobe stays below 1 (within 0.5 %) with the
-    correction counted, warned and stored."""
+    factor alone gives an albedo above 1; its white-furnace lobe stays below 1 (within 0.5 %)
+    with the correction counted, warned and stored (the default treatment, "auto", in
+    tests/test_lobe_treatment.py)."""
     import warnings
 
     import scatterkit
@@ -144,9 +145,9 @@ def test_rough_aluminium_at_grazing_incidence_reflects_no_more_than_it_receives(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         ds = scatterkit.brdf(hm, src, material="aluminium", wavelengths=[550e-9],
-                             resolution=16)
+                             resolution=16, polarization="church")
     raw = scatterkit.brdf(hm, src, material="aluminium", wavelengths=[550e-9], resolution=16,
-                          normalise_energy=False)
+                          normalise_energy=False, polarization="church")
     assert float(raw.albedo[0]) > 1.0  # Church's factor beyond its validity
     assert float(ds.albedo[0]) <= 1.005
     assert float(ds.white_albedo[0]) > 1.0 and ds.attrs["energy_normalised_wavelengths"] == 1
@@ -166,7 +167,8 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_under_the_normalisation():
     """A flat mirror under a source of angular radius 0.05: Church's factor varies over the
     source image and gives R (1 + 7e-4) (physics.md 5.4(a)), within the engine's accuracy
     target: reported in white_albedo, not corrected. A tiny patch (a few wavelengths, its
-    window diffracting over the hemisphere) is corrected to the facet Fresnel energy."""
+    window diffracting over the hemisphere) is corrected to the facet Fresnel energy (Church's
+    treatment and its white furnace)."""
     import scatterkit
     from scatterkit import HeightMap
     from scatterkit.materials import Material
@@ -179,14 +181,16 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_under_the_normalisation():
     src = NaturalSource(radius_m=5e-3, distance_m=0.1, theta_i_rad=math.radians(40))
     with pytest.warns(Warning):
         ds = scatterkit.brdf(HeightMap(np.zeros((128, 128)), 0.5e-6, 0.5e-6), src,
-                             material="aluminium", wavelengths=[0.5e-6], resolution=16)
+                             material="aluminium", wavelengths=[0.5e-6], resolution=16,
+                             polarization="church")
     assert 1.0 < float(ds.white_albedo[0]) < 1.0 + ENERGY_TOLERANCE
     assert float(ds.energy_normalisation[0]) == 1.0
     assert float(ds.albedo[0]) / r == pytest.approx(1.0007, abs=3e-4)
     tiny = HeightMap(np.zeros((64, 64)), 1.0e-6 / 64, 1.0e-6 / 64)  # 2 wavelengths
     with pytest.warns(Warning):
         ds = scatterkit.brdf(tiny, NaturalSource(8e-3, 0.3, theta_i_rad=0.0),
-                             material="aluminium", wavelengths=[0.5e-6], resolution=16)
+                             material="aluminium", wavelengths=[0.5e-6], resolution=16,
+                             polarization="church")
     r0 = float(fresnel_reflectance(0.0, eps))
     assert float(ds.white_albedo[0]) > 1.0 + ENERGY_TOLERANCE
     assert float(ds.albedo[0]) <= 1.0 and float(ds.albedo[0]) == pytest.approx(r0, rel=0.03)

@@ -19,6 +19,12 @@ obliquity :math:`\\mathrm{tr}[\\mathbf{HQ}(\\mathbf{HQ})^\\dagger]/(2\\cos\\thet
 instead of :math:`C\\bar Q` (Eq. 42 read literally; it counts obliquity twice, physics.md 5.6),
 for comparison only.
 
+:math:`C\\bar Q` is the ``"church"`` polarisation treatment; :func:`brdf` uses ``"auto"`` by
+default (``polarization=``, :mod:`scatterkit.treatment`): Church's factor on the first-order
+part :math:`e^{-g}\\gamma^2S_h` of the spectrum, the tangent-plane (Kirchhoff) factor with the
+patch's Smith shadowing-masking on a share :math:`1-e^{-g}` of the rest, and the flatland
+engine's energy compensation (docs/regime-map.md).
+
 Two evaluation methods share the same physics (registry :data:`BRDF_METHODS`):
 
 ``"levels"`` (default)
