@@ -272,3 +272,20 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_with_the_default_treatment():
     assert float(ds.albedo[0]) / r == pytest.approx(1.0, abs=2e-4)
     assert float(ds.energy_compensation[0]) == pytest.approx(1.0 / float(ds.white_albedo[0]),
                                                              rel=1e-9)
+
+
+def test_compensation_at_its_bound_is_counted_and_the_conductor_still_keeps_its_energy():
+    """Rough perfect conductor at 85 deg with "auto": the rest of its lobe would need a factor
+    below the compensation's bound 0.5 (Church's share, whose p factor grows like
+    1/cos(theta_i), dominates near grazing); the bound is counted and the whole lobe divided by
+    what remains, so that the conductor's albedo is 1."""
+    hm = synth.gaussian_random_surface((128, 128), 0.1e-6, 0.15e-6, 0.7e-6, seed=2)
+    resp = _response(hm, 85)
+    ex, ey = _hemisphere(16)
+    lobe = evaluate(resp, source_ratio=1e-4, wavelengths_m=[0.55e-6], directions=(ex, ey),
+                    eps=PEC_EPS, polarization="auto", normalise_energy=True)
+    d = lobe.diagnostics
+    assert bool(d["energy_compensation_clipped"][0])
+    assert float(d["energy_compensation"][0]) == treatment.COMPENSATION_RANGE[0]
+    assert float(d["energy_normalisation"][0]) > 1.0
+    assert float(lobe.albedo[0]) == pytest.approx(1.0, abs=1e-9)

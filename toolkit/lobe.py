@@ -1440,8 +1440,8 @@ def evaluate(
     else:  # issue 15: the flatland engine's compensation of the non-first-order part
         values, albedo, spec, comp = _compensate(extras, values, albedo, spec,
                                                  normalise_energy)
+        scale = comp.pop("energy_normalisation")
         counts.update(comp)
-        scale = np.ones(wl.size)  # no white-furnace division
     counts.update(white_albedo=white, facet_albedo=facet, energy_normalisation=scale,
                   energy_normalised_wavelengths=int(np.sum(scale > 1.0)),
                   polarization_treatment=polarization)
@@ -1453,8 +1453,15 @@ def evaluate(
 def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.ndarray,
                 enabled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Energy compensation of a non-Church lobe (:func:`scatterkit.treatment.
-    energy_compensation`): the first-order part as it is, the rest times the factor."""
-    from .treatment import energy_compensation
+    energy_compensation`): the first-order part as it is, the rest times the factor.
+
+    Where the factor's clip range leaves the perfect conductor's lobe above 1 (its first-order
+    part alone, Church's factor, carries nearly all the energy or more: rough surfaces near
+    grazing incidence, where that factor for p light grows like 1/cos(theta_i)), the whole lobe
+    is divided by what remains (``energy_normalisation``, counted and warned as the white
+    furnace of Church's treatment is).
+    """
+    from .treatment import COMPENSATION_RANGE, energy_compensation
 
     parts = extras["albedo_parts"]
     comp = energy_compensation(parts[1], parts[2], parts[3])
@@ -1462,8 +1469,16 @@ def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.n
     first = np.nan_to_num(extras["first_part"], nan=0.0)
     values = first + factor[:, None] * (values - first)
     albedo = parts[0] + factor * (albedo - parts[0])
-    return values, albedo, spec * factor, {
-        "energy_compensation": factor, "energy_compensation_nu": comp["nu"],
+    white_after = parts[1] + np.where(np.isfinite(comp["nu"]), factor, 1.0) * parts[2]
+    # (1e-9: the rounding of a compensated conductor, exactly 1 otherwise)
+    scale = np.where(enabled & np.isfinite(white_after) & (white_after > 1.0 + 1e-9),
+                     white_after, 1.0)
+    nu = comp["nu"]
+    clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
+                                           | (nu >= COMPENSATION_RANGE[1]))
+    return values / scale[:, None], albedo / scale, spec * factor / scale, {
+        "energy_compensation": factor, "energy_compensation_nu": nu,
+        "energy_compensation_clipped": clipped, "energy_normalisation": scale,
         "mean_reflectance": comp["mean_reflectance"], "first_order_albedo": parts[0]}
 
 

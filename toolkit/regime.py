@@ -449,8 +449,10 @@ def energy_attrs(diagnostics: dict[str, Any], albedo: Any) -> dict[str, Any]:
                 "energy_compensation): the non-first-order part of each wavelength multiplied "
                 "so that a perfect conductor keeps its energy (variables white_albedo, "
                 "energy_compensation; docs/regime-map.md)"),
-            "energy_normalised_wavelengths": 0,
-            "energy_normalisation_max": 1.0,
+            "energy_normalised_wavelengths": int(np.sum(scale != 1.0)),
+            "energy_normalisation_max": float(scale.max()) if scale.size else 1.0,
+            "energy_compensation_clipped_wavelengths": int(np.sum(np.asarray(
+                diagnostics.get("energy_compensation_clipped", False)))),
             "energy_compensation_min": float(comp.min()) if comp.size else 1.0,
             "energy_compensation_max": float(comp.max()) if comp.size else 1.0,
             "white_albedo_max": float(np.nanmax(white)) if np.isfinite(white).any()
@@ -504,7 +506,13 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
             f"energy: compensation of the non-first-order part x"
             f"{attrs['energy_compensation_min']:.4f}..{attrs['energy_compensation_max']:.4f} "
             f"(white albedo before it up to {attrs['white_albedo_max']:.4f}; variable "
-            "energy_compensation)")
+            "energy_compensation)"
+            + (f"; at its bound at {attrs['energy_compensation_clipped_wavelengths']} "
+               "wavelength(s)" if attrs.get("energy_compensation_clipped_wavelengths") else ""))
+        if n:
+            lines[0] = (f"energy: the perfect conductor's lobe still exceeded 1 after the "
+                        f"compensation; divided by up to {attrs['energy_normalisation_max']:.4f}"
+                        f" at {n} wavelength(s) (variable energy_normalisation)")
     if int(attrs.get("albedo_above_one_count", 0)):
         lines.append(f"energy: albedo above 1 at {attrs['albedo_above_one_count']} "
                      "wavelength(s)")
@@ -525,6 +533,14 @@ def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lo
                                treatment=treatment)
     scale = np.asarray(lobe.diagnostics.get("energy_normalisation", np.ones(1)), dtype=float)
     white = np.asarray(lobe.diagnostics.get("white_albedo", np.ones(1)), dtype=float)
+    clipped = int(np.sum(np.asarray(lobe.diagnostics.get("energy_compensation_clipped",
+                                                          False))))
+    if clipped:
+        notes.append(
+            f"energy: the energy compensation of the non-first-order part reached its bound at "
+            f"{clipped} wavelength(s): the first-order part (Church's factor) carries most of "
+            "the energy (rough surface near grazing incidence); the albedo is uncertain there "
+            "(docs/regime-map.md)")
     if np.any(scale != 1.0):
         notes.append(
             f"energy: Church's first-order factor gave a perfect conductor up to "
