@@ -145,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
     est = brdf_estimate(hm, wavelengths_m=sampling.wavelengths_m, theta_i_rad=source.theta_i_rad,
                         n_directions=n_dir, rtol=args.rtol,
                         source_ratio=args.source_radius / args.source_distance,
-                        method=args.method, refine=args.refine)
+                        method=args.method, refine=args.refine,
+                        polarization=args.polarization)
     if est.dominant() == "the outgoing directions":
         remedy = _resolution_remedy(args, est, n_wl)
     else:

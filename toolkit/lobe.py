@@ -856,7 +856,7 @@ def _evaluate_levels(
     w_rms = float(np.linalg.norm(np.abs(wspec) ** 2)) / math.sqrt(wspec.size)
     # polarisation treatment (issue 15): "church" keeps the code below as it is
     treat = _Treatment(resp, polarization, model, u_hat, v_hat)
-    first_part = np.full((n_wl, n_pts), np.nan)
+    first_part = None if polarization == "church" else np.full((n_wl, n_pts), np.nan)
     parts = np.zeros((4, n_wl))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
@@ -1273,7 +1273,8 @@ def _evaluate_exact(
     r2 = ex * ex + ey * ey
     cell = fld.pitch_x_m * fld.pitch_y_m
     treat = _Treatment(resp, polarization, model, u_hat, v_hat)  # issue 15
-    first_part = np.full((wavelengths_m.size, ex.size), np.nan)
+    first_part = (None if polarization == "church"
+                  else np.full((wavelengths_m.size, ex.size), np.nan))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         mu = np.ones_like(rad) if ratio == 0 else coherence_function(k * ratio * rad,
@@ -1476,7 +1477,9 @@ def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.n
     nu = comp["nu"]
     clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
                                            | (nu >= COMPENSATION_RANGE[1]))
-    return values / scale[:, None], albedo / scale, spec * factor / scale, {
+    # albedo_specular stays the coherent reflectance R |c|^2 (source-independent, as the tables
+    # store it), divided only where the whole lobe is
+    return values / scale[:, None], albedo / scale, spec / scale, {
         "energy_compensation": factor, "energy_compensation_nu": nu,
         "energy_compensation_clipped": clipped, "energy_normalisation": scale,
         "mean_reflectance": comp["mean_reflectance"], "first_order_albedo": parts[0]}

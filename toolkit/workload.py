@@ -77,6 +77,13 @@ _BYTES_PER_BOX_POINT = 141.0
 _BYTES_PER_ROW_POINT = 24.0
 #: Bytes per sample of the (upsampled) height map (heights, weights, levelled copies).
 _BYTES_PER_MAP_POINT = 48.0
+#: The polarisation treatments other than Church's (issue 15, measured with tracemalloc on the
+#: cases of tests/test_workload.py, rounded up): the first-order transform of the heights and
+#: its kept autocorrelation (per FFT point), its smoothed grid and the per-bin parts of the
+#: albedo (per refined box point), the slope samples of the shadowing (per map point), the
+#: factors per direction and the first-order part per direction and wavelength.
+_TREATMENT_BYTES = {"fft": 16.0, "box": 40.0, "map": 48.0, "direction": 80.0,
+                    "direction_wavelength": 16.0}
 #: Bytes the response keeps per level at most (FrequencyResponse.compute's memory limit).
 _RESPONSE_CACHE_LIMIT = 3e9
 
@@ -360,7 +367,7 @@ def directions_estimate(n_directions: float, n_wavelengths: int) -> Estimate:
 
 def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directions: float,
                   rtol: float = 0.01, source_ratio: float = 0.0, method: str = "levels",
-                  refine: int | None = None) -> Estimate:
+                  refine: int | None = None, polarization: str | None = None) -> Estimate:
     """Memory, time and file size of :func:`scatterkit.brdf` on ``hm``.
 
     Parameters
@@ -373,8 +380,9 @@ def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directio
         Incidence, rad.
     n_directions : float
         Outgoing directions (``resolution**2`` on the grid).
-    rtol, source_ratio, method, refine
-        As for :func:`scatterkit.brdf` (``source_ratio`` = radius / distance).
+    rtol, source_ratio, method, refine, polarization
+        As for :func:`scatterkit.brdf` (``source_ratio`` = radius / distance; ``polarization``
+        None: its default).
 
     Returns
     -------
@@ -406,6 +414,14 @@ def brdf_estimate(hm: Any, *, wavelengths_m: Any, theta_i_rad: float, n_directio
     dirs = _direction_bytes(float(n_directions), float(wl.size))
     grids = plan.grid_bytes() + plan.cache_bytes()
     mapb = _BYTES_PER_MAP_POINT * rows * cols * plan.upsampling**2
+    if polarization is None:
+        from .lobe import DEFAULT_POLARIZATION as polarization
+    if polarization != "church" and not geometric:
+        t = _TREATMENT_BYTES
+        points = plan.fft_shape[0] * plan.fft_shape[1]
+        grids += points * (t["fft"] + t["box"] * plan.refine**2 * plan.box_fraction)
+        mapb += t["map"] * rows * cols * plan.upsampling**2
+        dirs += float(n_directions) * (t["direction"] + t["direction_wavelength"] * wl.size)
     if method == "exact":
         grids = 48.0 * plan.fft_shape[0] * plan.fft_shape[1]
         seconds = (_S_PER_EXACT_POINT * wl.size * n_directions * plan.fft_shape[0]
