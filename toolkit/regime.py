@@ -482,9 +482,14 @@ def energy_variables(diagnostics: dict[str, Any]) -> dict[str, Any]:
         out["energy_normalisation"] = (
             "wavelength", np.asarray(diagnostics["energy_normalisation"], dtype=float),
             {"units": "1", "long_name": "factor the lobe was divided by (1: none)"})
-    if "energy_compensation" in diagnostics:
+    if "energy_compensation" in diagnostics or "energy_normalisation" in diagnostics:
+        # every lobe has it (the same variables for every treatment and route): 1 where the
+        # treatment has no compensation (Church's, the geometric route)
+        comp = diagnostics.get("energy_compensation")
+        if comp is None:
+            comp = np.ones(np.asarray(diagnostics["energy_normalisation"]).shape)
         out["energy_compensation"] = (
-            "wavelength", np.asarray(diagnostics["energy_compensation"], dtype=float),
+            "wavelength", np.asarray(comp, dtype=float),
             {"units": "1", "long_name": "factor on the non-first-order part of the lobe "
              "(energy compensation; 1: none)"})
     return out
