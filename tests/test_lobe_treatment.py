@@ -231,6 +231,7 @@ def test_auto_reduces_to_church_for_a_smooth_surface():
     assert float(auto.albedo[0]) == pytest.approx(float(church.albedo[0]), rel=2e-3)
 
 
+@pytest.mark.slow  # 12 realisations of 256 x 256: about 15 s on the shared 2 cores
 def test_smooth_gaussian_surfaces_reduce_to_rayleigh_rice_with_the_default_treatment():
     """tests/test_lobe.py's Rayleigh-Rice check with the "auto" treatment (same surfaces,
     directions and bounds: its factor is Church's on the first-order part, and the Kirchhoff
