@@ -60,6 +60,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                           "its square, see --force)")
     num.add_argument("--model", choices=_types.MODEL_CHOICES, default="rr",
                      help="normalised form (rr, default) or the paper-literal H.Q form")
+    num.add_argument("--polarization", choices=_types.TREATMENT_CHOICES, default=None,
+                     help="polarisation and obliquity treatment: auto (default: Church's "
+                          "first-order factor on the first-order part, the tangent-plane "
+                          "Kirchhoff factor with shadowing on the rest, shared by the Rayleigh "
+                          "parameter), church (the paper's C Qbar) or kirchhoff")
     num.add_argument("--window", choices=_types.WINDOW_CHOICES,
                      default="hann", help="window of the reflected field (default hann)")
     num.add_argument("--rtol", type=_types.number(0, 1, lo_open=True, hi_open=True),
@@ -172,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
                         n_directions=n_dir, rtol=args.rtol,
                         source_ratio=args.source_radius / args.source_distance,
                         method=args.method, refine=args.refine, mueller=args.polarimetric,
-                        stokes=args.stokes is not None)
+                        stokes=args.stokes is not None, polarization=args.polarization)
     if est.dominant() in ("the outgoing directions", "the Mueller matrices"):
         remedy = _resolution_remedy(args, est, n_wl)
     else:
@@ -186,7 +191,9 @@ def run(args: argparse.Namespace) -> int:
                              rtol=args.rtol, method=args.method, refine=args.refine,
                              curvature=args.curvature,
                              progress=not args.quiet and sys.stderr.isatty(),
-                             polarimetric=args.polarimetric, stokes=args.stokes)
+                             polarimetric=args.polarimetric, stokes=args.stokes,
+                             **({} if args.polarization is None
+                                else {"polarization": args.polarization}))
     ds.attrs["command_line"] = getattr(args, "command_line", "")
     _output.save(args.output, lambda p: ds.to_netcdf(p, engine="h5netcdf"), what="lobe")
     if args.plot:

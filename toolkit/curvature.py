@@ -334,6 +334,7 @@ def evaluate_curved(route: Any, resp: FrequencyResponse, *, distance_m: float,
     white = np.full(n_wl, np.nan)
     facet = np.full(n_wl, np.nan)
     counts: dict[str, Any] = {}
+    first = parts = None  # the treatments' first-order part and albedo parts (issue 15)
     for il in range(n_wl):
         cr = curved_response(resp, float(wl[il]), distance_m)
         v, a, extras = route(cr, wavelengths_m=wl[il:il + 1], eps=eps[il:il + 1], **kwargs)
@@ -349,6 +350,15 @@ def evaluate_curved(route: Any, resp: FrequencyResponse, *, distance_m: float,
             white[il] = np.asarray(extras["white_albedo"])[0]
         if "facet_albedo" in extras:
             facet[il] = np.asarray(extras["facet_albedo"])[0]
+        if extras.get("first_part") is not None:  # (n_wl, n_dir)
+            if first is None:
+                first = np.full((n_wl, v.shape[1]), np.nan)
+            first[il] = extras["first_part"][0]
+        if extras.get("albedo_parts") is not None:  # (n_parts, n_wl)
+            ap = np.asarray(extras["albedo_parts"])
+            if parts is None:
+                parts = np.full((ap.shape[0], n_wl), np.nan)
+            parts[:, il] = ap[:, 0]
         for key, val in extras.get("counts", {}).items():
             if isinstance(val, (int, float, np.integer, np.floating)) and not isinstance(
                     val, bool):
@@ -356,5 +366,7 @@ def evaluate_curved(route: Any, resp: FrequencyResponse, *, distance_m: float,
             elif val or key not in counts:
                 counts[key] = val
         del cr
-    return values, albedo, {"rel_error": rel, "counts": counts, "white_albedo": white,
-                            "facet_albedo": facet}
+    out = {"rel_error": rel, "counts": counts, "white_albedo": white, "facet_albedo": facet}
+    if first is not None or parts is not None:
+        out.update(first_part=first, albedo_parts=parts)
+    return values, albedo, out

@@ -19,6 +19,12 @@ obliquity :math:`\\mathrm{tr}[\\mathbf{HQ}(\\mathbf{HQ})^\\dagger]/(2\\cos\\thet
 instead of :math:`C\\bar Q` (Eq. 42 read literally; it counts obliquity twice, physics.md 5.6),
 for comparison only.
 
+:math:`C\\bar Q` is the ``"church"`` polarisation treatment; :func:`brdf` uses ``"auto"`` by
+default (``polarization=``, :mod:`scatterkit.treatment`): Church's factor on the first-order
+part :math:`e^{-g}\\gamma^2S_h` of the spectrum, the tangent-plane (Kirchhoff) factor with the
+patch's Smith shadowing-masking on a share :math:`1-e^{-g}` of the rest, and the flatland
+engine's energy compensation (docs/regime-map.md).
+
 Two evaluation methods share the same physics (registry :data:`BRDF_METHODS`):
 
 ``"levels"`` (default)
@@ -82,9 +88,20 @@ from .regime import (
     regime_summary,
 )
 from .response import FrequencyResponse
+from .treatment import (
+    SurfaceShadowing,
+    check_treatment,
+    combine,
+    first_order_part,
+    first_order_weight,
+    kirchhoff_weight,
+    outgoing_angles,
+    window_height_statistics,
+)
 
 __all__ = [
     "BRDF_METHODS",
+    "DEFAULT_POLARIZATION",
     "MODELS",
     "Lobe",
     "brdf",
@@ -96,6 +113,8 @@ __all__ = [
 ]
 
 MODELS = ("rr", "paper")
+#: Polarisation treatment of :func:`brdf` by default (:data:`scatterkit.treatment.TREATMENTS`).
+DEFAULT_POLARIZATION = "auto"
 
 
 def direction_grid(resolution: int) -> tuple[np.ndarray, np.ndarray]:
@@ -176,6 +195,141 @@ def _obliquity_factor(
     hq = hmat @ q
     tr = np.einsum("...ij,...ij->...", hq, np.conj(hq)).real
     return tr / (2.0 * math.cos(theta_i) * np.maximum(ez, 1e-300))
+
+
+# -- polarisation treatments (issue 15; scatterkit.treatment) ------------------------------------
+class _Treatment:
+    """Per-direction factors of a treatment (:mod:`scatterkit.treatment`) for one lobe.
+
+    ``"church"`` is :func:`_obliquity_factor` alone (the routes keep their own code for it);
+    ``"kirchhoff"`` is :func:`scatterkit.polarization.kirchhoff_factor` times the patch's Smith
+    shadowing-masking (:class:`scatterkit.treatment.SurfaceShadowing`); ``"auto"`` splits the
+    lobe with the first-order spectrum :math:`I_1=e^{-g}\\gamma^2S_h`
+    (:func:`scatterkit.treatment.combine`).
+    """
+
+    def __init__(self, resp: FrequencyResponse, polarization: str, model: str,
+                 u_hat: np.ndarray, v_hat: np.ndarray) -> None:
+        check_treatment(polarization)
+        self.name, self.model = polarization, model
+        self.theta_i, self.phi_i = resp.theta_i_rad, resp.phi_i_rad
+        self.u_hat, self.v_hat = u_hat, v_hat
+        fld = resp.field
+        self.hbar, self.sigma = window_height_statistics(fld.heights_m, fld.weights)
+        self.shadowing = None if polarization == "church" else _surface_shadowing(resp)
+        self.height_acorr = (_first_order_autocorrelation(resp, self.hbar)
+                             if polarization == "auto" else None)
+
+    def factors(self, ex: np.ndarray, ey: np.ndarray, eps: complex
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Church's factor and the Kirchhoff factor times G (None for "church")."""
+        church = _obliquity_factor(self.model, self.theta_i, ex, ey, eps, self.u_hat, self.v_hat)
+        if self.shadowing is None:
+            return church, None
+        from .polarization import kirchhoff_factor
+
+        theta_o, phi_o = outgoing_angles(ex, ey, self.u_hat, self.v_hat)
+        kirch = kirchhoff_factor(self.theta_i, theta_o, phi_o, eps) * self.shadowing.factor(
+            self.theta_i, self.phi_i, ex, ey)
+        return church, kirch
+
+    def first(self, sh: np.ndarray | None, gamma: np.ndarray) -> np.ndarray | None:
+        """:math:`I_1` from the smoothed height spectrum :math:`S_h` (m^6), m^4."""
+        return None if sh is None else first_order_weight(gamma, self.sigma) * sh
+
+    def weight(self, gamma: np.ndarray) -> np.ndarray | float:
+        return kirchhoff_weight(gamma, self.sigma) if self.name == "auto" else 1.0
+
+    def values(self, total: np.ndarray, first: np.ndarray | None, gamma: np.ndarray,
+               ex: np.ndarray, ey: np.ndarray, eps: complex
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Factor times spectrum, its first-order part, and the derivatives of the value with
+        respect to S and to I_1 (for the error estimate)."""
+        church, kirch = self.factors(ex, ey, eps)
+        wk = self.weight(gamma)
+        val = combine(self.name, total, first, church, kirch, 1.0, weight=wk)
+        one = first_order_part(self.name, total, first, church)
+        mix = (1.0 - wk) * church + wk * kirch
+        if first is None:
+            return val, one, mix, np.zeros_like(val)
+        below = np.clip(first, 0.0, None) < np.clip(total, 0.0, None)
+        return val, one, np.where(below, mix, church), np.where(below, np.abs(church - mix), 0.0)
+
+    def split(self, total: np.ndarray, first: np.ndarray | None
+              ) -> tuple[np.ndarray | float, np.ndarray]:
+        """Bins' spectrum split into min(I_1, S) and max(S - I_1, 0)."""
+        s = np.clip(total, 0.0, None)
+        if first is None:
+            return 0.0, s
+        f = np.clip(first, 0.0, None)
+        return np.minimum(f, s), np.maximum(s - f, 0.0)
+
+    def albedo_parts(self, one: Any, rest: np.ndarray, gamma: np.ndarray, ex: np.ndarray,
+                     ey: np.ndarray, eps: complex) -> np.ndarray:
+        """Sums of the factors times the two parts: first-order (material, conductor), rest
+        (conductor, material), unnormalised (multiply by df_x df_y / A_w)."""
+        wk = self.weight(gamma)
+        sums = []
+        for e in (eps, PEC_EPS):
+            church, kirch = self.factors(ex, ey, e)
+            mix = (1.0 - wk) * church + wk * kirch
+            sums.append((float(np.sum(church * one)), float(np.sum(mix * rest))))
+        return np.array([sums[0][0], sums[1][0], sums[1][1], sums[0][1]])
+
+
+def _lag_sum_at(resp: FrequencyResponse, acorr: np.ndarray, mu: np.ndarray | None,
+                fx: np.ndarray, fy: np.ndarray, max_work: float) -> np.ndarray | None:
+    """Direct Fourier sum of a half-plane autocorrelation (times ``mu``) at frequencies
+    (fx, fy) (cycles/m): the smoothed spectrum there without interpolation, as
+    :func:`_evaluate_exact` sums it; over the tensor grid of the distinct coordinates when that
+    is cheaper; None if the work (multiply-adds) would exceed ``max_work``."""
+    if fx.size == 0:
+        return np.zeros(0)
+    ry, dy, dx, wcol = _lag_sum_setup(resp)
+    a = acorr[ry][:, :dx.size]
+    if mu is not None:
+        a = a * mu[ry][:, :dx.size]
+    ux, ix = np.unique(fx, return_inverse=True)
+    uy, iy = np.unique(fy, return_inverse=True)
+    tensor_work = uy.size * a.size + uy.size * dx.size * ux.size
+    point_work = 2 * fx.size * a.size
+    if min(tensor_work, point_work) > max_work:
+        return None
+    if tensor_work <= point_work:
+        t = np.exp(-2j * math.pi * np.multiply.outer(uy, dy)) @ a
+        px = np.exp(-2j * math.pi * np.multiply.outer(dx, ux)) * wcol[:, None]
+        return (t @ px).real[iy, ix]
+    out = np.empty(fx.size)
+    step = max(1, int(2e7 // a.size))
+    for i in range(0, fx.size, step):
+        py = np.exp(-2j * math.pi * np.multiply.outer(fy[i:i + step], dy))
+        px = np.exp(-2j * math.pi * np.multiply.outer(fx[i:i + step], dx)) * wcol[None, :]
+        out[i:i + step] = np.einsum("pr,rc,pc->p", py, a, px, optimize=True).real
+    return out
+
+
+def _surface_shadowing(resp: FrequencyResponse) -> SurfaceShadowing:
+    """The patch's Smith shadowing table (cached on the response: source-independent)."""
+    key = "surface_shadowing"
+    if key not in resp._cache:
+        fld = resp.field
+        resp._cache[key] = SurfaceShadowing(fld.heights_m, fld.weights, fld.pitch_x_m,
+                                            fld.pitch_y_m, azimuth0_rad=resp.phi_i_rad)
+    return resp._cache[key]
+
+
+def _first_order_autocorrelation(resp: FrequencyResponse, hbar: float) -> np.ndarray:
+    """Half-plane autocorrelation of the windowed heights ``ihfft2(|F{w (h - hbar)}|^2)``, m^6
+    (the layout of :meth:`FrequencyResponse.window_autocorrelation`; cached). Smoothed by the
+    source coherence it is the first-order spectrum :math:`S_h` of the "auto" treatment; the
+    window-weighted mean ``hbar`` is removed so that it holds no specular peak."""
+    key = "first_order_autocorrelation"
+    if key not in resp._cache:
+        fld = resp.field
+        spec = _fft.fft2(fld.weights * (fld.heights_m - hbar), s=resp.fft_shape)
+        spec *= fld.pitch_x_m * fld.pitch_y_m
+        resp._cache[key] = _fft.ihfft2(spec.real * spec.real + spec.imag * spec.imag)
+    return resp._cache[key]
 
 
 def _lagrange4(t: np.ndarray) -> np.ndarray:
@@ -668,6 +822,7 @@ def _evaluate_levels(
     progress: Any = None,
     interpolation: str = "cubic",
     refine: int = 1,
+    polarization: str = "church",
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     r"""Fast route: the lobe split into its coherent part and the levels' residual part.
 
@@ -739,6 +894,10 @@ def _evaluate_levels(
     wa = resp.window_autocorrelation()
     wspec = resp.window_spectrum()
     w_rms = float(np.linalg.norm(np.abs(wspec) ** 2)) / math.sqrt(wspec.size)
+    # polarisation treatment (issue 15): "church" keeps the code below as it is
+    treat = _Treatment(resp, polarization, model, u_hat, v_hat)
+    first_part = None if polarization == "church" else np.full((n_wl, n_pts), np.nan)
+    parts = np.zeros((4, n_wl))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         rows = _disk_box(my, dfy, lam, omega_t[1], guard)
@@ -906,6 +1065,15 @@ def _evaluate_levels(
             np.maximum(c2_pt, 1e-300))
         total_box = combined + c2_box * coh_box
         np.maximum(total_box, 0.0, out=total_box)  # round-off and interpolation undershoot
+        sh_box = sh_pt = sh_err = None
+        if treat.height_acorr is not None:  # "auto": the first-order spectrum S_h (no gamma)
+            sh_grid, scratch = _smooth_rows(treat.height_acorr, mu, scratch, big, resp.fft_shape,
+                                            rows, (my, mx))
+            sh_box = sh_grid[:, cols]
+            sh_pt, sh_err = _interpolate_with_error(sh_box, py, px, interpolation)
+            if grazing.size:
+                g6, g4, _ = _kernels.interpolate_pair(sh_grid, py[grazing], gpx, False)
+                sh_pt[grazing], sh_err[grazing] = g6, np.abs(g6 - g4)
         # hemispherical integral: the obliquity factor is smooth, take it per tile of at most
         # 0.03 in direction cosine (it is linear to 1e-4 there)
         block = int(min(8, max(1, 0.03 // (lam * max(dfx, dfy)))))
@@ -922,6 +1090,15 @@ def _evaluate_levels(
         white[il] = float(np.sum(wfac)) * dfx * dfy / fld.area_w_m2
         facet[il] = float(np.sum(wfac * facet_reflectance(omega_t, tx_, ty_, complex(eps[il])))
                           ) * dfx * dfy / fld.area_w_m2
+        if treat.name != "church":  # the treatment's albedo, its parts per tile
+            one_b, rest_b = treat.split(total_box, treat.first(sh_box, bgamma))
+            one_t = 0.0 if np.isscalar(one_b) else _block_sum(one_b * inside, block)[tiles]
+            rest_t = _block_sum(rest_b * inside, block)[tiles]
+            gam_t = k * (cos_i + np.sqrt(np.clip(1.0 - tx_ * tx_ - ty_ * ty_, 0.0, None)))
+            parts[:, il] = treat.albedo_parts(one_t, rest_t, gam_t, tx_, ty_, complex(eps[il])
+                                              ) * dfx * dfy / fld.area_w_m2
+            albedo[il] = parts[0, il] + parts[3, il]
+            white[il] = parts[1, il] + parts[2, il]
         vals = c2_pt * coh_pt + res_pt
         err = (ERROR_SAFETY * (c2_pt * coh_err + res_err + np.abs(gam_err))
                + np.abs(floor_pt) + eps64 * (np.abs(c2_pt * coh_pt) + np.abs(res_pt)))
@@ -934,8 +1111,37 @@ def _evaluate_levels(
             rel = np.where(vals > 0, err / vals, np.inf)
         # a value clamped at zero: the error is at most the estimate itself
         rel_error[il, idx] = rel
-    return out, albedo, {"rel_error": rel_error, "counts": counts, "white_albedo": white,
-                         "facet_albedo": facet}
+        if treat.name != "church":
+            if sh_pt is not None:  # "auto": direct sums where S_h's interpolation matters
+                fow = first_order_weight(gamma_pt, treat.sigma)
+                need_h = np.flatnonzero(ERROR_SAFETY * fow * sh_err
+                                        > DIRECT_RESIDUAL_FRACTION * np.maximum(vals, 1e-300))
+                take = need_h.size
+                while take:
+                    sel = need_h[:take]
+                    done_h = _lag_sum_at(resp, treat.height_acorr, mu, fx0[idx][sel],
+                                         fy0[idx][sel], budget_r)
+                    if done_h is not None:
+                        sh_pt[sel], sh_err[sel] = done_h, 0.0
+                        counts["first_order_direct_points"] = counts.get(
+                            "first_order_direct_points", 0) + int(sel.size)
+                        break
+                    take //= 2
+            first = treat.first(sh_pt, gamma_pt)
+            val, one, d_s, d_1 = treat.values(vals, first, gamma_pt, ex[idx], ey[idx],
+                                              complex(eps[il]))
+            scale_pt = lam * lam * fld.area_w_m2
+            out[il, idx] = val / scale_pt
+            first_part[il, idx] = one / scale_pt
+            err_v = d_s * err + (0.0 if first is None else
+                                 d_1 * first_order_weight(gamma_pt, treat.sigma) * sh_err)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rel_error[il, idx] = np.where(val > 0, err_v / val, np.inf)
+    extras = {"rel_error": rel_error, "counts": counts, "white_albedo": white,
+              "facet_albedo": facet}
+    if treat.name != "church":
+        extras.update(first_part=first_part, albedo_parts=parts)
+    return out, albedo, extras
 
 
 # -- brute force ------------------------------------------------------------------------------
@@ -949,7 +1155,8 @@ EXACT_ALBEDO_MAX_WORK = 4e9
 
 
 def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.ndarray,
-                  eps: np.ndarray, kernel: str, model: str
+                  eps: np.ndarray, kernel: str, model: str, treat: _Treatment | None = None,
+                  parts: np.ndarray | None = None,
                   ) -> tuple[np.ndarray, str, np.ndarray, np.ndarray]:
     r"""Directional-hemispherical reflectance with each FFT bin at its own :math:`\gamma`.
 
@@ -965,7 +1172,10 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
 
     Returns the albedo per wavelength, the reason if it was not computed (else ""), the
     albedo of the same lobe for a perfect conductor (white furnace) and that lobe weighted
-    by Fresnel's reflectance at the facet (NaN if skipped).
+    by Fresnel's reflectance at the facet (NaN if skipped). With a treatment other than
+    Church's (``treat``) the albedo and the white albedo are the treatment's, and ``parts``
+    (4, n_wavelengths) receives its first-order and other albedos
+    (:meth:`_Treatment.albedo_parts`).
     """
 
     fld = resp.field
@@ -980,6 +1190,8 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
     nt = EXACT_ALBEDO_TERMS
     n_ffts = centres.size * (nt + 2 * nt - 1) + centres.size * wavelengths_m.size * (2 * nt - 1)
     if n_ffts * my * mx * math.log2(my * mx) > EXACT_ALBEDO_MAX_WORK:
+        if parts is not None:
+            parts[:] = np.nan
         return (np.full(wavelengths_m.size, np.nan),
                 f"exact albedo skipped: {n_ffts} transforms of {my}x{mx} exceed the limit",
                 np.full(wavelengths_m.size, np.nan), np.full(wavelengths_m.size, np.nan))
@@ -990,6 +1202,8 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
     albedo = np.zeros(wavelengths_m.size)
     white = np.zeros(wavelengths_m.size)
     facet = np.zeros(wavelengths_m.size)
+    other = treat is not None and treat.name != "church"
+    sh_full: dict[int, np.ndarray] = {}  # "auto": the first-order spectrum per wavelength
     hpow = [np.ones_like(fld.heights_m)]
     for n in range(1, nt):
         hpow.append(hpow[-1] * (-1j * fld.heights_m) / n)
@@ -1036,8 +1250,20 @@ def _exact_albedo(resp: FrequencyResponse, *, ratio: float, wavelengths_m: np.nd
             white[il] += float(np.sum(wfac))
             facet[il] += float(np.sum(wfac * facet_reflectance(omega_t, bx, by,
                                                                complex(eps[il]))))
+            if other:
+                first = None
+                if treat.height_acorr is not None:
+                    if il not in sh_full:
+                        ha = treat.height_acorr
+                        sh_full[il] = _fft.hfft2(ha if mu is None else ha * mu, s=(my, mx))
+                    first = treat.first(sh_full[il][mine], gam[mine])
+                one, rest = treat.split(s_val, first)
+                parts[:, il] += treat.albedo_parts(one, rest, gam[mine], bx, by, complex(eps[il]))
     dfx, dfy = 1.0 / (mx * fld.pitch_x_m), 1.0 / (my * fld.pitch_y_m)
     norm = dfx * dfy / fld.area_w_m2
+    if other:
+        parts *= norm
+        return parts[0] + parts[3], "", parts[1] + parts[2], facet * norm
     return albedo * norm, "", white * norm, facet * norm
 
 
@@ -1054,6 +1280,7 @@ def _evaluate_exact(
     progress: Any = None,
     interpolation: str = "cubic",
     refine: int = 1,
+    polarization: str = "church",
 ) -> tuple[np.ndarray, np.ndarray]:
 
     from .source import coherence_function
@@ -1085,6 +1312,9 @@ def _evaluate_exact(
     rel_error = np.full((wavelengths_m.size, ex.size), np.nan)
     r2 = ex * ex + ey * ey
     cell = fld.pitch_x_m * fld.pitch_y_m
+    treat = _Treatment(resp, polarization, model, u_hat, v_hat)  # issue 15
+    first_part = (None if polarization == "church"
+                  else np.full((wavelengths_m.size, ex.size), np.nan))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         mu = np.ones_like(rad) if ratio == 0 else coherence_function(k * ratio * rad,
@@ -1110,6 +1340,16 @@ def _evaluate_exact(
             fac = _obliquity_factor(model, theta_i, ex[ip:ip + 1], ey[ip:ip + 1],
                                     complex(eps[il]), u_hat, v_hat)[0]
             out[il, ip] = fac * max(s_val, 0.0) / (lam * lam * fld.area_w_m2)
+            if treat.name != "church":
+                first = None
+                if treat.height_acorr is not None:
+                    sh = float(np.real(phase_y @ (treat.height_acorr * mu) @ phase_x))
+                    first = treat.first(np.array([sh]), np.array([gamma]))
+                val, one, _, _ = treat.values(np.array([max(s_val, 0.0)]), first,
+                                              np.array([gamma]), ex[ip:ip + 1], ey[ip:ip + 1],
+                                              complex(eps[il]))
+                out[il, ip] = val[0] / (lam * lam * fld.area_w_m2)
+                first_part[il, ip] = one[0] / (lam * lam * fld.area_w_m2)
             # round-off of the three float64 transforms: eps sqrt(log2 n) times the rms of
             # the power spectrum (Parseval), a few times over
             noise = 4.0 * np.finfo(float).eps * math.sqrt(math.log2(my * mx)) * float(
@@ -1117,10 +1357,15 @@ def _evaluate_exact(
             rel_error[il, ip] = noise / s_val if s_val > 0 else np.inf
         if progress is not None:
             progress()
+    parts = np.zeros((4, wavelengths_m.size))
     albedo, reason, white, facet = _exact_albedo(resp, ratio=ratio, wavelengths_m=wavelengths_m,
-                                                 eps=eps, kernel=kernel, model=model)
-    return out, albedo, {"rel_error": rel_error, "counts": {"albedo_skipped": reason},
-                         "white_albedo": white, "facet_albedo": facet}
+                                                 eps=eps, kernel=kernel, model=model,
+                                                 treat=treat, parts=parts)
+    extras = {"rel_error": rel_error, "counts": {"albedo_skipped": reason},
+              "white_albedo": white, "facet_albedo": facet}
+    if treat.name != "church":
+        extras.update(first_part=first_part, albedo_parts=parts)
+    return out, albedo, extras
 
 
 #: Evaluation methods of the lobe (see the module docstring).
@@ -1143,6 +1388,7 @@ def evaluate(
     normalise_energy: bool = False,
     curvature: str = "auto",
     source_distance_m: float | None = None,
+    polarization: str = "church",
 ) -> Lobe:
     """Evaluate the BRDF of a prepared patch for one source at a list of directions.
 
@@ -1175,7 +1421,15 @@ def evaluate(
         energy of the tangent-plane model (:func:`scatterkit.regime.energy_normalisation`).
         Default False
         here (the discretised Eq. 44 itself); :func:`brdf` does it by default. The white
-        albedo is in ``diagnostics["white_albedo"]`` either way.
+        albedo is in ``diagnostics["white_albedo"]`` either way. With the treatments other
+        than ``"church"`` it is the energy compensation of
+        :func:`scatterkit.treatment.energy_compensation` instead (the flatland engine's rule,
+        applied to the non-first-order part; ``diagnostics["energy_compensation"]``).
+    polarization : {"church", "auto", "kirchhoff"}
+        Polarisation and obliquity treatment (:mod:`scatterkit.treatment`): Church's
+        :math:`C\\bar Q` (default here: Eq. 44 as the paper writes it), the tangent-plane factor
+        with the patch's Smith shadowing-masking, or their bridge by the Rayleigh parameter
+        (the default of :func:`brdf`).
     curvature : {"auto", "on", "off"}
         Wavefront curvature of the source at ``source_distance_m`` (:mod:`scatterkit.curvature`,
         registry ``CURVATURE_MODES``): ``"auto"`` applies it where its phase at the patch edge
@@ -1195,6 +1449,7 @@ def evaluate(
         raise ScatterkitValueError(f"unknown model {model!r}; expected one of {MODELS}")
     if method not in BRDF_METHODS:
         raise ScatterkitValueError(f"unknown method {method!r}; expected {tuple(BRDF_METHODS)}")
+    check_treatment(polarization)
     ratio = float(source_ratio)
     if not (0.0 <= ratio < 1.0):
         raise ScatterkitValueError(
@@ -1229,11 +1484,13 @@ def evaluate(
         values, albedo, extras = evaluate_curved(
             BRDF_METHODS[method], response, distance_m=float(bend.distance_m),
             wavelengths_m=wl, eps=eps_arr, ratio=ratio, ex=ex, ey=ey, kernel=kernel,
-            model=model, progress=progress, interpolation=interpolation, refine=refine)
+            model=model, progress=progress, interpolation=interpolation, refine=refine,
+            polarization=polarization)
     else:
         values, albedo, extras = BRDF_METHODS[method](
             response, ratio=ratio, wavelengths_m=wl, ex=ex, ey=ey, eps=eps_arr, kernel=kernel,
             model=model, progress=progress, interpolation=interpolation, refine=refine,
+            polarization=polarization,
         )
     # -- end of issue 15
     from .polarization import fresnel_reflectance
@@ -1244,19 +1501,95 @@ def evaluate(
     counts = dict(extras["counts"])
     white = np.asarray(extras.get("white_albedo", np.full(wl.size, np.nan)), dtype=float)
     facet = np.asarray(extras.get("facet_albedo", np.full(wl.size, np.nan)), dtype=float)
-    scale = (energy_normalisation(albedo, white, facet) if normalise_energy
-             else np.ones(wl.size))
-    values = values / scale[:, None]
-    albedo = albedo / scale
-    spec = spec / scale  # the coherent part of the lobe is scaled with it
+    if polarization == "church":
+        scale = (energy_normalisation(albedo, white, facet) if normalise_energy
+                 else np.ones(wl.size))
+        values = values / scale[:, None]
+        albedo = albedo / scale
+        spec = spec / scale  # the coherent part of the lobe is scaled with it
+    else:  # issue 15: the flatland engine's compensation of the non-first-order part
+        raw = values
+        values, albedo, spec, comp = _compensate(extras, values, albedo, spec,
+                                                 normalise_energy)
+        scale = comp.pop("energy_normalisation")
+        counts.update(comp)
+        counts["kirchhoff_share"] = _kirchhoff_share(
+            response, polarization, model, raw, extras, comp["energy_compensation"], wl, ex,
+            ey, eps_arr)
     counts.update(white_albedo=white, facet_albedo=facet, energy_normalisation=scale,
-                  energy_normalised_wavelengths=int(np.sum(scale > 1.0)))
+                  energy_normalised_wavelengths=int(np.sum(scale > 1.0)),
+                  polarization_treatment=polarization)
     counts.update(curvature_applied=bool(bend.applied),
                   curvature_phase_edge_rad=float(bend.phase_edge_rad),
                   curvature_reason=bend.reason, curvature_decision=bend)
     return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0,
                 rel_error=extras["rel_error"], diagnostics=counts)
+
+
+def _kirchhoff_share(resp: FrequencyResponse, polarization: str, model: str, raw: np.ndarray,
+                     extras: dict, factor: np.ndarray, wl: np.ndarray, ex: np.ndarray,
+                     ey: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Fraction of each value carried by the tangent-plane term, (n_wavelengths, n_directions).
+
+    With ``"auto"`` a value is :math:`F_C\\min(I_1,S)+\\nu[(1-w_K)F_C+w_KF_KG]\\max(S-I_1,0)`
+    (``raw`` holds it with :math:`\\nu=1`, ``extras["first_part"]`` its first term); the share
+    is :math:`\\nu w_KF_KG\\max(S-I_1,0)` over the value, the weight the polarimetric output
+    (:mod:`scatterkit.mueller`) gives the Kirchhoff Mueller factor. 1 for ``"kirchhoff"``.
+    A whole-lobe normalisation scales both and leaves it unchanged.
+    """
+    if polarization == "kirchhoff":
+        return np.ones_like(raw)
+    _, u_hat, v_hat = _frame(resp.theta_i_rad, resp.phi_i_rad)
+    treat = _Treatment(resp, polarization, model, u_hat, v_hat)
+    cos_o = np.sqrt(np.clip(1.0 - ex * ex - ey * ey, 0.0, None))
+    first = np.nan_to_num(np.asarray(extras["first_part"], dtype=float), nan=0.0)
+    share = np.zeros_like(raw)
+    for il in range(wl.size):
+        church, kirch = treat.factors(ex, ey, complex(eps[il]))
+        gamma = 2.0 * math.pi / wl[il] * (math.cos(resp.theta_i_rad) + cos_o)
+        wk = treat.weight(gamma)
+        mix = (1.0 - wk) * church + wk * kirch
+        rest = factor[il] * np.clip(raw[il] - first[il], 0.0, None)
+        value = first[il] + rest
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(mix > 0, wk * kirch / mix, 0.0)
+            share[il] = np.where(value > 0, rest * frac / value, 0.0)
+    return np.clip(np.nan_to_num(share, nan=0.0), 0.0, 1.0)
+
+
+def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.ndarray,
+                enabled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Energy compensation of a non-Church lobe (:func:`scatterkit.treatment.
+    energy_compensation`): the first-order part as it is, the rest times the factor.
+
+    Where the factor's clip range leaves the perfect conductor's lobe above 1 (its first-order
+    part alone, Church's factor, carries nearly all the energy or more: rough surfaces near
+    grazing incidence, where that factor for p light grows like 1/cos(theta_i)), the whole lobe
+    is divided by what remains (``energy_normalisation``, counted and warned as the white
+    furnace of Church's treatment is).
+    """
+    from .treatment import COMPENSATION_RANGE, energy_compensation
+
+    parts = extras["albedo_parts"]
+    comp = energy_compensation(parts[1], parts[2], parts[3])
+    factor = comp["factor"] if enabled else np.ones(albedo.size)
+    first = np.nan_to_num(extras["first_part"], nan=0.0)
+    values = first + factor[:, None] * (values - first)
+    albedo = parts[0] + factor * (albedo - parts[0])
+    white_after = parts[1] + np.where(np.isfinite(comp["nu"]), factor, 1.0) * parts[2]
+    # (1e-9: the rounding of a compensated conductor, exactly 1 otherwise)
+    scale = np.where(enabled & np.isfinite(white_after) & (white_after > 1.0 + 1e-9),
+                     white_after, 1.0)
+    nu = comp["nu"]
+    clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
+                                           | (nu >= COMPENSATION_RANGE[1]))
+    # albedo_specular stays the coherent reflectance R |c|^2 (source-independent, as the tables
+    # store it), divided only where the whole lobe is
+    return values / scale[:, None], albedo / scale, spec / scale, {
+        "energy_compensation": factor, "energy_compensation_nu": nu,
+        "energy_compensation_clipped": clipped, "energy_normalisation": scale,
+        "mean_reflectance": comp["mean_reflectance"], "first_order_albedo": parts[0]}
 
 
 def level_pairs(resp: FrequencyResponse, wavelengths_m: Any) -> np.ndarray:
@@ -1350,6 +1683,7 @@ def brdf(
     polarimetric: bool = False,
     stokes: Any = None,
     curvature: str = "auto",
+    polarization: str = DEFAULT_POLARIZATION,
 ) -> Any:
     """BRDF of a surface patch under a natural source, as an xarray Dataset (Eqs. 42-44).
 
@@ -1399,7 +1733,17 @@ def brdf(
         perfect conductor exceeds 1 (Church's factor beyond its validity), the lobe keeps its
         shape and takes the energy of the tangent-plane model, Fresnel's reflectance at the
         facet averaged over the conductor's normalised lobe (:func:`scatterkit.regime.
-        energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``).
+        energy_normalisation`; variables ``white_albedo``, ``energy_normalisation``). With
+        the treatments other than ``"church"``: the energy compensation of the flatland
+        engine (:func:`scatterkit.treatment.energy_compensation`; variable
+        ``energy_compensation``).
+    polarization : {"auto", "church", "kirchhoff"}
+        Polarisation and obliquity treatment (:mod:`scatterkit.treatment`, default
+        :data:`DEFAULT_POLARIZATION`): ``"church"`` is the paper's first-order factor
+        :math:`C\\bar Q`, ``"kirchhoff"`` the tangent-plane factor (Fresnel at the half-vector
+        facet) with the patch's own Smith shadowing-masking, ``"auto"`` their bridge by the
+        Rayleigh parameter (Church's factor on the first-order part of the spectrum). Attribute
+        ``polarization_treatment``; measured in docs/regime-map.md.
     polarimetric : bool
         Also the 4x4 Mueller-matrix BRDF ``mueller`` (``wavelength``, ``v``, ``u``, ``row``,
         ``col``) in 1/sr, SCATMECH's Stokes convention in the s/p frames of
@@ -1450,10 +1794,12 @@ def brdf(
     # route when the wave route cannot run (SteepSurfaceError); None continues below ---------
     from .geometric import route
 
+    check_treatment(polarization)
     routed = route(brdf, surface, source, method=method, response=response, material=material,
                    wavelengths=wavelengths, resolution=resolution, directions=directions,
                    model=model, window=window, rtol=rtol, refine=refine, progress=progress,
-                   normalise_energy=normalise_energy, curvature=curvature)
+                   normalise_energy=normalise_energy, curvature=curvature,
+                   polarization=polarization)
     if routed is not None:
         return routed
     # -- end of the route hook ------------------------------------------------------------------
@@ -1507,13 +1853,14 @@ def brdf(
         lobe = evaluate(response, source_ratio=ratio, wavelengths_m=wl, directions=(ex, ey),
                         eps=eps, kernel=source.kernel, model=model, method=method,
                         refine=refine, progress=tick, normalise_energy=normalise_energy,
-                        curvature=curvature, source_distance_m=float(source.distance_m))
+                        curvature=curvature, source_distance_m=float(source.distance_m),
+                        polarization=polarization)
     finally:
         stop()
     resolvable = _resolvable_fraction(lobe.valid, ex, ey)
     _sampling_warnings(surface, resolvable, wl, theta_i, window)
     regime = lobe_regime_checked(surface, theta_i, wl, lobe, height_rms_m=response.field.sigma_m,
-                                 source=source,
+                                 source=source, treatment=polarization,
                                  curvature_applied=lobe.diagnostics.get("curvature_applied"))
     spectrum = resolve_spectrum(source.spectrum if source.spectrum is not None else "D65")
     values = lobe.brdf.T  # (n_dir, n_wl) for the colour functions
@@ -1532,6 +1879,7 @@ def brdf(
         "coherence_radius_550nm_m": d_c,
         "material": mat.name,
         "model": model,
+        "polarization_treatment": polarization,
         "method": method,
         "window": window,
         "rtol": rtol,
@@ -1592,6 +1940,11 @@ def brdf(
             "albedo_specular": ("wavelength", lobe.albedo_specular,
                                 {"units": "1", "long_name": "specular (coherent) reflectance"}),
             **energy_variables(lobe.diagnostics),
+            **({} if lobe.diagnostics.get("kirchhoff_share") is None else {
+                "kirchhoff_share": (dims3, np.asarray(lobe.diagnostics["kirchhoff_share"],
+                                                      dtype=np.float32).reshape(shape),
+                                    {"units": "1", "long_name": "share of brdf carried by "
+                                     "the tangent-plane (Kirchhoff) term of the treatment"})}),
             "resolvable_fraction": ("wavelength", resolvable,
                                     {"units": "1", "long_name": "fraction of the propagating "
                                      "directions inside the resolvable cone"}),
@@ -1711,7 +2064,9 @@ def lobe_summary(ds: Any) -> str:
     size = min(ds.attrs["patch_size_x_m"], ds.attrs["patch_size_y_m"])
     lines = [
         f"wrote lobe: {ds.brdf.shape} (wavelength x v x u), model {ds.attrs['model']}, "
-        f"window {ds.attrs['window']}",
+        + (f"polarisation treatment {ds.attrs['polarization_treatment']}, "
+           if "polarization_treatment" in ds.attrs else "")
+        + f"window {ds.attrs['window']}",
         f"albedo at {wl[mid] * 1e9:.0f} nm: {albedo:.4f} (specular {spec:.4f}, "
         f"{100 * spec / albedo if albedo else 0:.1f} %)",
         f"albedo over the band: {float(ds.albedo.min()):.4f} .. {float(ds.albedo.max()):.4f}",

@@ -278,7 +278,7 @@ def treatment_of(ds: Any) -> str:
     """The Mueller treatment a lobe Dataset was made with (from its attributes).
 
     ``model="paper"`` -> ``"paper"``; the geometric route (``model="facet"``) -> ``"kirchhoff"``
-    (Fresnel at the specular facet, the same Jones matrix); otherwise the ``polarization``
+    (Fresnel at the specular facet, the same Jones matrix); otherwise the ``polarization_treatment``
     attribute when there is one, else ``"church"``.
     """
     model = str(ds.attrs.get("model", "rr"))
@@ -286,7 +286,7 @@ def treatment_of(ds: Any) -> str:
         return "paper"
     if model == "facet" or ds.attrs.get("route") == "geometric":
         return "kirchhoff"
-    return str(ds.attrs.get("polarization", "church"))
+    return str(ds.attrs.get("polarization_treatment", ds.attrs.get("polarization", "church")))
 
 
 def add_polarimetric(ds: Any, *, polarimetric: bool = True, stokes: Sequence[float] | None = None,

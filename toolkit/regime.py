@@ -253,8 +253,8 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
         The rms height the engine uses (window-weighted), m.
     source_radius_m, source_distance_m : float
         Source radius and distance, m (for the far-field check).
-    treatment : str
-        Polarisation treatment of the engine (the 2-D engine uses Church's factor).
+    treatment : {"church", "auto", "kirchhoff"}
+        Polarisation treatment of the lobe (the regime map's rows of that treatment).
     curvature_applied : bool, optional
         Whether the lobe carries the wavefront-curvature phase (:mod:`scatterkit.curvature`);
         the far-field warning says so (None: not known, the far-field model assumed).
@@ -329,8 +329,9 @@ def lobe_regime(surface: Any, theta_i_rad: float, wavelengths_m: Any, *, height_
             f"regime: the model's expected error here is {100 * err:.0f} % (rms slope "
             f"{attrs['regime_rms_slope_gaussian']:.2f}, Rayleigh parameter "
             f"{attrs['regime_rayleigh_parameter']:.2f}, theta_i "
-            f"{math.degrees(theta_i_rad):.0f} deg; docs/regime-map.md): Church's first-order "
-            "factor is outside its validity")
+            f"{math.degrees(theta_i_rad):.0f} deg; docs/regime-map.md): "
+            + ("Church's first-order factor is outside its validity" if treatment == "church"
+               else f"the {treatment!r} polarisation treatment is outside its validity"))
     if math.pi * fresnel > FAR_FIELD_PHASE_RAD and blur > CURVATURE_BLUR_FRACTION:
         done = ("the lobe carries it (curvature applied, paraxial phase "
                 "k|Omega' x r|^2/2s; scatterkit.curvature)" if curvature_applied else
@@ -445,6 +446,26 @@ def energy_attrs(diagnostics: dict[str, Any], albedo: Any) -> dict[str, Any]:
     scale = np.asarray(diagnostics.get("energy_normalisation", np.ones(1)), dtype=np.float64)
     white = np.asarray(diagnostics.get("white_albedo", np.full(1, np.nan)), dtype=np.float64)
     a = np.asarray(albedo, dtype=np.float64)
+    comp = diagnostics.get("energy_compensation")
+    if comp is not None:  # issue 15: the treatments other than Church's
+        comp = np.asarray(comp, dtype=np.float64)
+        white = np.asarray(diagnostics.get("white_albedo", np.full(1, np.nan)), dtype=float)
+        return {
+            "energy_normalisation_method": (
+                "energy compensation (the flatland engine's rule, scatterkit.treatment."
+                "energy_compensation): the non-first-order part of each wavelength multiplied "
+                "so that a perfect conductor keeps its energy (variables white_albedo, "
+                "energy_compensation; docs/regime-map.md)"),
+            "energy_normalised_wavelengths": int(np.sum(scale != 1.0)),
+            "energy_normalisation_max": float(scale.max()) if scale.size else 1.0,
+            "energy_compensation_clipped_wavelengths": int(np.sum(np.asarray(
+                diagnostics.get("energy_compensation_clipped", False)))),
+            "energy_compensation_min": float(comp.min()) if comp.size else 1.0,
+            "energy_compensation_max": float(comp.max()) if comp.size else 1.0,
+            "white_albedo_max": float(np.nanmax(white)) if np.isfinite(white).any()
+            else math.nan,
+            "albedo_above_one_count": int(np.sum(a > 1.0)),
+        }
     return {
         "energy_normalisation_method": (
             "white furnace: each wavelength divided by the albedo of the same lobe for a "
@@ -468,6 +489,16 @@ def energy_variables(diagnostics: dict[str, Any]) -> dict[str, Any]:
         out["energy_normalisation"] = (
             "wavelength", np.asarray(diagnostics["energy_normalisation"], dtype=float),
             {"units": "1", "long_name": "factor the lobe was divided by (1: none)"})
+    if "energy_compensation" in diagnostics or "energy_normalisation" in diagnostics:
+        # every lobe has it (the same variables for every treatment and route): 1 where the
+        # treatment has no compensation (Church's, the geometric route)
+        comp = diagnostics.get("energy_compensation")
+        if comp is None:
+            comp = np.ones(np.asarray(diagnostics["energy_normalisation"]).shape)
+        out["energy_compensation"] = (
+            "wavelength", np.asarray(comp, dtype=float),
+            {"units": "1", "long_name": "factor on the non-first-order part of the lobe "
+             "(energy compensation; 1: none)"})
     return out
 
 
@@ -482,6 +513,18 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
             f"tangent-plane energy at {n} wavelength(s), divided by up to "
             f"{attrs['energy_normalisation_max']:.4f} (variables white_albedo, "
             "energy_normalisation)")
+    if "energy_compensation_min" in attrs:
+        lines.append(
+            f"energy: compensation of the non-first-order part x"
+            f"{attrs['energy_compensation_min']:.4f}..{attrs['energy_compensation_max']:.4f} "
+            f"(white albedo before it up to {attrs['white_albedo_max']:.4f}; variable "
+            "energy_compensation)"
+            + (f"; at its bound at {attrs['energy_compensation_clipped_wavelengths']} "
+               "wavelength(s)" if attrs.get("energy_compensation_clipped_wavelengths") else ""))
+        if n:
+            lines[0] = (f"energy: the perfect conductor's lobe still exceeded 1 after the "
+                        f"compensation; divided by up to {attrs['energy_normalisation_max']:.4f}"
+                        f" at {n} wavelength(s) (variable energy_normalisation)")
     if int(attrs.get("albedo_above_one_count", 0)):
         lines.append(f"energy: albedo above 1 at {attrs['albedo_above_one_count']} "
                      "wavelength(s)")
@@ -490,7 +533,8 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
 
 def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lobe: Any, *,
                         height_rms_m: float, source: Any,
-                        curvature_applied: bool | None = None) -> dict[str, Any]:
+                        curvature_applied: bool | None = None,
+                        treatment: str = "church") -> dict[str, Any]:
     """:func:`lobe_regime` for a lobe of :func:`scatterkit.lobe.evaluate`, with its warnings
     (:class:`RegimeWarning`) issued, one per condition, and one where the albedo still
     exceeds 1 or the energy was normalised."""
@@ -499,9 +543,17 @@ def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lo
     attrs, notes = lobe_regime(surface, theta_i_rad, wavelengths_m, height_rms_m=height_rms_m,
                                source_radius_m=float(source.radius_m),
                                source_distance_m=float(source.distance_m),
-                               curvature_applied=curvature_applied)
+                               curvature_applied=curvature_applied, treatment=treatment)
     scale = np.asarray(lobe.diagnostics.get("energy_normalisation", np.ones(1)), dtype=float)
     white = np.asarray(lobe.diagnostics.get("white_albedo", np.ones(1)), dtype=float)
+    clipped = int(np.sum(np.asarray(lobe.diagnostics.get("energy_compensation_clipped",
+                                                          False))))
+    if clipped:
+        notes.append(
+            f"energy: the energy compensation of the non-first-order part reached its bound at "
+            f"{clipped} wavelength(s): the first-order part (Church's factor) carries most of "
+            "the energy (rough surface near grazing incidence); the albedo is uncertain there "
+            "(docs/regime-map.md)")
     if np.any(scale != 1.0):
         notes.append(
             f"energy: Church's first-order factor gave a perfect conductor up to "
