@@ -77,18 +77,21 @@ def test_every_mueller_element_matches_scatmech_rayleigh_rice_relative_to_m00(
     model = _scatmech(material)
     ts, ps = np.array(GEOMETRIES).T
     ex, ey = _map_directions(ts, ps, math.radians(phi_i_deg))
-    ds = _lobe(smooth_map, theta_i_deg, phi_i_deg, material=material, wavelengths=[LAM],
-               directions=(ex, ey), polarimetric=True)
-    assert ds.mueller.dims == ("wavelength", "direction", "row", "col")
-    ours = ds.mueller.values[0]
-    worst = 0.0
-    for n, (t, p) in enumerate(GEOMETRIES):
-        ref = np.asarray(model.MuellerBRDF(math.radians(theta_i_deg), math.radians(t),
-                                           math.radians(p)))
-        got = ours[n] / ours[n, 0, 0]
-        worst = max(worst, float(np.abs(got - ref / ref[0, 0]).max()))
-    assert worst <= 0.01
-    assert worst <= 1e-9  # measured: 1e-15; a wrong frame or sign is off by O(1)
+    refs = [np.asarray(model.MuellerBRDF(math.radians(theta_i_deg), math.radians(t),
+                                         math.radians(p))) for t, p in GEOMETRIES]
+    worst = {}
+    for treatment in ("church", "auto"):
+        ds = _lobe(smooth_map, theta_i_deg, phi_i_deg, material=material, wavelengths=[LAM],
+                   directions=(ex, ey), polarimetric=True, polarization=treatment)
+        assert ds.mueller.dims == ("wavelength", "direction", "row", "col")
+        ours = ds.mueller.values[0]
+        worst[treatment] = max(float(np.abs(ours[n] / ours[n, 0, 0] - ref / ref[0, 0]).max())
+                               for n, ref in enumerate(refs))
+    # Church's factor is the Rayleigh-Rice one: equal to rounding (measured 1e-15; a wrong frame
+    # or sign is off by O(1)); the default treatment weights in the tangent-plane Mueller factor
+    # by its share of each value, small on this smooth map: the 1 % of m00
+    assert worst["church"] <= 1e-9
+    assert worst["auto"] <= 0.01
 
 
 @pytest.mark.slow  # 9 s on a quiet 2-core machine, 14 s at load 14
@@ -140,7 +143,8 @@ def test_m00_is_the_scalar_brdf_on_the_grid_and_every_element_takes_the_energy_s
     # factor beyond its validity): the lobe with and without it differ by one scale per
     # wavelength, and so does every Mueller element
     hm = synth.gaussian_random_surface((128, 128), 0.05e-6, 0.08e-6, 0.4e-6, seed=3)
-    kw = {"wavelengths": [0.5e-6, 0.6e-6], "resolution": 24, "polarimetric": True}
+    kw = {"wavelengths": [0.5e-6, 0.6e-6], "resolution": 24, "polarimetric": True,
+          "polarization": "church"}
     on = _lobe(hm, 75.0, ratio=0.02, **kw)
     off = _lobe(hm, 75.0, ratio=0.02, normalise_energy=False, **kw)
     assert on.attrs.get("route", "wave") == "wave"
@@ -162,7 +166,7 @@ def test_mueller_matrices_are_physically_realisable(smooth_map, model):
     # light scattered from any fully polarised beam has a degree of polarisation of 1 (never
     # above), tr(M^T M) = 4 M00^2
     ds = _lobe(smooth_map, 40.0, 15.0, material=GLASS, wavelengths=[0.45e-6, 0.6e-6],
-               resolution=24, polarimetric=True, model=model)
+               resolution=24, polarimetric=True, model=model, polarization="church")
     d = realisability_defect(ds.mueller.values)
     assert d["row_excess"] <= 1e-12 and d["column_excess"] <= 1e-12
     assert d["max_dop"] <= 1 + 1e-9
@@ -217,10 +221,13 @@ def test_geometric_route_mueller_matches_scatmech_facet_model():
 
 
 def test_add_polarimetric_refuses_a_mixed_treatment_without_its_split(smooth_map):
-    ds = _lobe(smooth_map, 30.0, wavelengths=[LAM], resolution=8)
-    ds.attrs["polarization"] = "auto"
+    ds = _lobe(smooth_map, 30.0, wavelengths=[LAM], resolution=8)  # the default: "auto"
+    assert ds.attrs["polarization_treatment"] == "auto" and "kirchhoff_share" in ds
     with pytest.raises(ScatterkitValueError, match="kirchhoff_share"):
-        add_polarimetric(ds)
+        add_polarimetric(ds.drop_vars("kirchhoff_share"))
+    own = add_polarimetric(ds)  # the lobe's own split
+    assert np.array_equal(own.mueller.values[..., 0, 0], ds.brdf.values, equal_nan=True)
+    assert realisability_defect(own.mueller.values)["row_excess"] <= 1e-12
     share = np.full(ds.brdf.shape, 0.25)
     mixed = add_polarimetric(ds, kirchhoff_share=share)
     assert np.array_equal(mixed.mueller.values[..., 0, 0], ds.brdf.values, equal_nan=True)
@@ -286,7 +293,7 @@ def test_polarimetric_table_holds_mueller_and_its_entries_read_back(surface_file
         warnings.simplefilter("ignore")
         brdf_table(hm, out, theta_i_rad=np.radians([20.0, 50.0]), source_ratio=[0.01, 0.03],
                    material=AL, wavelengths=[0.45e-6, 0.6e-6], resolution=8, workers=0,
-                   polarimetric=True)
+                   polarimetric=True, polarization="church")
     ds, kind = scatterkit.load(out)
     assert kind == "table"
     assert ds.mueller.dims == ("theta_i", "source_ratio", "wavelength", "v", "u", "row", "col")
@@ -331,7 +338,7 @@ def test_cli_polarimetric_table_is_read_by_load_plot_and_export(surface_file, tm
     out = tmp_path / "t.nc"
     assert main(["table", str(surface_file), "--theta-i", "20,40", "--angular-radius", "1",
                  "--wavelengths", "450nm,600nm", "--resolution", "8", "--workers", "0",
-                 "--polarimetric", "-q", "-o", str(out)]) == 0
+                 "--polarimetric", "--polarization", "church", "-q", "-o", str(out)]) == 0
     ds, kind = scatterkit.load(out)
     assert kind == "table" and ds.mueller.shape == (2, 1, 2, 8, 8, 4, 4)
     assert ds.attrs["polarimetric_treatment"] == "church"

@@ -1073,7 +1073,9 @@ def _mueller_treatment(spec: TableSpec) -> str:
     if treatment not in MUELLER_FACTORS:
         raise ScatterkitValueError(
             f"a polarimetric table needs a treatment with a Mueller form "
-            f"({', '.join(MUELLER_FACTORS)}), not {treatment!r}")
+            f"({', '.join(MUELLER_FACTORS)}), not {treatment!r} (its entries would need the "
+            f"per-value tangent-plane share the lobes of scatterkit.brdf carry): pass "
+            f"--polarization church or kirchhoff")
     return treatment
 
 
