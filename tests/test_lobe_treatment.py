@@ -275,18 +275,24 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_with_the_default_treatment():
                                                              rel=1e-9)
 
 
-def test_compensation_at_its_bound_is_counted_and_the_conductor_still_keeps_its_energy():
+def test_compensation_at_its_bound_is_counted_and_the_tangent_plane_treatment_takes_over():
     """Rough perfect conductor at 85 deg with "auto": the rest of its lobe would need a factor
     below the compensation's bound 0.5 (Church's share, whose p factor grows like
-    1/cos(theta_i), dominates near grazing); the bound is counted and the whole lobe divided by
-    what remains, so that the conductor's albedo is 1."""
+    1/cos(theta_i), dominates near grazing): the bridge's split has failed there, the bound is
+    counted and that wavelength takes the tangent-plane treatment, which keeps the conductor's
+    energy."""
     hm = synth.gaussian_random_surface((128, 128), 0.1e-6, 0.15e-6, 0.7e-6, seed=2)
     resp = _response(hm, 85)
     ex, ey = _hemisphere(16)
-    lobe = evaluate(resp, source_ratio=1e-4, wavelengths_m=[0.55e-6], directions=(ex, ey),
-                    eps=PEC_EPS, polarization="auto", normalise_energy=True)
+    kw = {"source_ratio": 1e-4, "wavelengths_m": [0.55e-6], "directions": (ex, ey),
+          "eps": PEC_EPS, "normalise_energy": True}
+    lobe = evaluate(resp, polarization="auto", **kw)
     d = lobe.diagnostics
     assert bool(d["energy_compensation_clipped"][0])
-    assert float(d["energy_compensation"][0]) == treatment.COMPENSATION_RANGE[0]
-    assert float(d["energy_normalisation"][0]) > 1.0
-    assert float(lobe.albedo[0]) == pytest.approx(1.0, abs=1e-9)
+    assert d["treatment_fallback_wavelengths"] == 1 and bool(d["treatment_fallback"][0])
+    kirch = evaluate(resp, polarization="kirchhoff", **kw)
+    np.testing.assert_array_equal(lobe.brdf, kirch.brdf)
+    assert float(lobe.albedo[0]) == pytest.approx(1.0, abs=2e-3)
+    # without the energy rule nothing is swapped: the bridge as it is
+    raw = evaluate(resp, polarization="auto", **{**kw, "normalise_energy": False})
+    assert "treatment_fallback" not in raw.diagnostics

@@ -1522,9 +1522,39 @@ def evaluate(
     counts.update(curvature_applied=bool(bend.applied),
                   curvature_phase_edge_rad=float(bend.phase_edge_rad),
                   curvature_reason=bend.reason, curvature_decision=bend)
-    return Lobe(brdf=values, albedo=albedo, albedo_specular=np.asarray(spec, dtype=float),
+    rel = extras["rel_error"]
+    spec = np.asarray(spec, dtype=float)
+    clipped = np.asarray(counts.get("energy_compensation_clipped", False), dtype=bool)
+    if polarization == "auto" and normalise_energy and clipped.any():
+        # issue 15: where the compensation reaches its bound, the bridge's split has failed
+        # (Church's first-order factor alone carries about all the energy a conductor has, or
+        # more: rough metals near grazing incidence, where its p factor grows like
+        # 1/cos theta_i); those wavelengths take the tangent-plane treatment instead, whose
+        # energy is right there (docs/regime-map.md 2b), counted and warned
+        sel = np.flatnonzero(np.broadcast_to(clipped, wl.shape))
+        alt = evaluate(response, source_ratio=ratio, wavelengths_m=wl[sel],
+                       directions=(ex, ey), eps=eps_arr[sel], kernel=kernel, model=model,
+                       method=method, interpolation=interpolation, refine=refine,
+                       normalise_energy=True, curvature=curvature,
+                       source_distance_m=source_distance_m, polarization="kirchhoff")
+        values, albedo = values.copy(), np.asarray(albedo, dtype=float).copy()
+        values[sel], albedo[sel], spec[sel] = alt.brdf, alt.albedo, alt.albedo_specular
+        if rel is not None and alt.rel_error is not None:
+            rel = rel.copy()
+            rel[sel] = alt.rel_error
+        for key, val in alt.diagnostics.items():
+            mine = counts.get(key)
+            if (key != "energy_compensation_clipped" and isinstance(mine, np.ndarray)
+                    and isinstance(val, np.ndarray) and mine.ndim >= 1
+                    and mine.shape[0] == wl.size and val.shape[0] == sel.size):
+                mine = mine.astype(np.result_type(mine, val), copy=True)
+                mine[sel] = val
+                counts[key] = mine
+        counts["treatment_fallback"] = np.isin(np.arange(wl.size), sel)
+        counts["treatment_fallback_wavelengths"] = int(sel.size)
+    return Lobe(brdf=values, albedo=albedo, albedo_specular=spec,
                 valid=np.isfinite(values), seconds=time.perf_counter() - t0,
-                rel_error=extras["rel_error"], diagnostics=counts)
+                rel_error=rel, diagnostics=counts)
 
 
 def _kirchhoff_share(resp: FrequencyResponse, polarization: str, model: str, raw: np.ndarray,

@@ -460,6 +460,8 @@ def energy_attrs(diagnostics: dict[str, Any], albedo: Any) -> dict[str, Any]:
             "energy_normalisation_max": float(scale.max()) if scale.size else 1.0,
             "energy_compensation_clipped_wavelengths": int(np.sum(np.asarray(
                 diagnostics.get("energy_compensation_clipped", False)))),
+            "treatment_fallback_wavelengths": int(diagnostics.get(
+                "treatment_fallback_wavelengths", 0)),
             "energy_compensation_min": float(comp.min()) if comp.size else 1.0,
             "energy_compensation_max": float(comp.max()) if comp.size else 1.0,
             "white_albedo_max": float(np.nanmax(white)) if np.isfinite(white).any()
@@ -520,7 +522,10 @@ def energy_summary(attrs: dict[str, Any]) -> list[str]:
             f"(white albedo before it up to {attrs['white_albedo_max']:.4f}; variable "
             "energy_compensation)"
             + (f"; at its bound at {attrs['energy_compensation_clipped_wavelengths']} "
-               "wavelength(s)" if attrs.get("energy_compensation_clipped_wavelengths") else ""))
+               "wavelength(s)" if attrs.get("energy_compensation_clipped_wavelengths") else "")
+            + (f", which took the tangent-plane treatment instead "
+               f"({attrs['treatment_fallback_wavelengths']})"
+               if attrs.get("treatment_fallback_wavelengths") else ""))
         if n:
             lines[0] = (f"energy: the perfect conductor's lobe still exceeded 1 after the "
                         f"compensation; divided by up to {attrs['energy_normalisation_max']:.4f}"
@@ -548,12 +553,16 @@ def lobe_regime_checked(surface: Any, theta_i_rad: float, wavelengths_m: Any, lo
     white = np.asarray(lobe.diagnostics.get("white_albedo", np.ones(1)), dtype=float)
     clipped = int(np.sum(np.asarray(lobe.diagnostics.get("energy_compensation_clipped",
                                                           False))))
+    fallback = int(lobe.diagnostics.get("treatment_fallback_wavelengths", 0))
     if clipped:
         notes.append(
             f"energy: the energy compensation of the non-first-order part reached its bound at "
             f"{clipped} wavelength(s): the first-order part (Church's factor) carries most of "
-            "the energy (rough surface near grazing incidence); the albedo is uncertain there "
-            "(docs/regime-map.md)")
+            "the energy (rough surface near grazing incidence); "
+            + (f"the tangent-plane treatment (polarization='kirchhoff') was used at those "
+               f"{fallback} wavelength(s) instead (treatment_fallback_wavelengths; "
+               "docs/regime-map.md)" if fallback else
+               "the albedo is uncertain there (docs/regime-map.md)"))
     if np.any(scale != 1.0):
         notes.append(
             f"energy: Church's first-order factor gave a perfect conductor up to "
