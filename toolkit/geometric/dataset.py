@@ -210,6 +210,11 @@ def brdf(
             # facet and Smith's factors already, nothing to correct (scatterkit.regime)
             **energy_variables({"white_albedo": np.full(wl.size, np.nan),
                                 "energy_normalisation": np.ones(wl.size)}),
+            # the facet model is the tangent-plane one: all of each value is Kirchhoff's (the
+            # wave route's variable for its "auto" treatment; the Mueller output reads it)
+            "kirchhoff_share": (dims3, np.ones(shape, dtype=np.float32),
+                                {"units": "1", "long_name": "share of brdf carried by the "
+                                 "tangent-plane (Kirchhoff) term: all of it (facet optics)"}),
             "albedo_grid": ("wavelength", albedo_grid,
                             {"units": "1", "long_name": "hemispherical integral of the gridded "
                              "lobe (a check of the grid)"}),
