@@ -275,7 +275,10 @@ def _engine(ds: Any, surface: Any, uq: np.ndarray, vq: np.ndarray) -> tuple[np.n
                    wavelengths=np.asarray(ds.wavelength.values, float), directions=(uq, vq),
                    model=str(a.get("model", "rr")), window=str(a.get("window", "hann")),
                    rtol=float(a.get("rtol", 0.01)), method=str(a.get("method", "levels")),
-                   refine=int(a.get("refine", 1)) or None)
+                   refine=int(a.get("refine", 1)) or None,
+                   # a lobe without these attributes predates them: Church's factor, far field
+                   polarization=str(a.get("polarization_treatment", "church")),
+                   curvature=str(a.get("curvature", "off")))
     return np.asarray(out.brdf.values, float), out
 
 
