@@ -318,8 +318,8 @@ def add_polarimetric(ds: Any, *, polarimetric: bool = True, stokes: Sequence[flo
         return ds
     t0 = time.perf_counter()
     treatment = treatment_of(ds)
-    if kirchhoff_share is None and "kirchhoff_share" in ds:
-        kirchhoff_share = ds["kirchhoff_share"].values
+    if kirchhoff_share is None and "kirchhoff_share" in ds and treatment not in MUELLER_FACTORS:
+        kirchhoff_share = ds["kirchhoff_share"].values  # a mixed treatment's own split
     share = None if kirchhoff_share is None else np.asarray(kirchhoff_share, dtype=float)
     if share is None and treatment not in MUELLER_FACTORS:
         raise ScatterkitValueError(
