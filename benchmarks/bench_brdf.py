@@ -117,7 +117,8 @@ def _fft_unit_times(shape: tuple[int, int], dtype: type) -> tuple[float, float]:
 def run_case(name: str, size: int, resolution: int, repeats: int, n_wavelengths: int = 32
              ) -> None:
     from scatterkit import _fft, lobe, synth
-    from scatterkit.lobe import _auto_refine, brdf, evaluate, level_pairs
+    from scatterkit.lobe import brdf, evaluate, level_pairs
+    from scatterkit.lobe.engine import _auto_refine
     from scatterkit.response import FrequencyResponse
     from scatterkit.source import NaturalSource
 

@@ -52,7 +52,8 @@ import make_assets  # noqa: E402  (the example's configuration and surfaces)
 
 from scatterkit import _fft  # noqa: E402
 from scatterkit.errors import SamplingWarning  # noqa: E402
-from scatterkit.lobe import _auto_refine, direction_grid, evaluate  # noqa: E402
+from scatterkit.lobe import direction_grid, evaluate  # noqa: E402
+from scatterkit.lobe.engine import _auto_refine  # noqa: E402
 from scatterkit.materials import Material  # noqa: E402
 from scatterkit.response import FrequencyResponse  # noqa: E402
 from scatterkit.spectra import SpectralSampling  # noqa: E402

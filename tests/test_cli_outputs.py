@@ -104,15 +104,16 @@ def test_read_only_output_folder_is_refused_before_computing(inputs, tmp_path, c
         pytest.importorskip("emcee")
         pytest.importorskip("arviz")
     # nothing may be computed: the engines fail the test if they are reached
-    import scatterkit.flatland
-    import scatterkit.lobe
+    import scatterkit.flatland.datasets
+    import scatterkit.lobe.dataset
     import scatterkit.tables
 
     def reached(*a, **k):
         raise AssertionError("computed before checking the output")
 
-    for mod, name in ((scatterkit.lobe, "evaluate"), (scatterkit.tables, "brdf_table"),
-                      (scatterkit.flatland, "flatland_brdf")):
+    # patched where the commands look them up (the modules that call them)
+    for mod, name in ((scatterkit.lobe.dataset, "evaluate"), (scatterkit.tables, "brdf_table"),
+                      (scatterkit.flatland.datasets, "flatland_brdf")):
         monkeypatch.setattr(mod, name, reached)
     with read_only_folder(tmp_path) as ro:
         if ro is None:
@@ -269,10 +270,11 @@ def test_missing_optional_package_is_one_line_naming_the_extra(inputs, tmp_path,
 
 def test_a_brdf_too_large_for_memory_is_refused_at_once_with_the_estimate(inputs, tmp_path,
                                                                           capsys, monkeypatch):
-    import scatterkit.lobe
+    import scatterkit.lobe.dataset
 
     monkeypatch.setenv("SCATTERKIT_MEMORY_LIMIT", "2GiB")
-    monkeypatch.setattr(scatterkit.lobe, "evaluate", lambda *a, **k: pytest.fail("computed"))
+    monkeypatch.setattr(scatterkit.lobe.dataset, "evaluate",
+                        lambda *a, **k: pytest.fail("computed"))
     argv = _argv("brdf", inputs, tmp_path / "lobe")
     argv[argv.index("--resolution") + 1] = "100000"
     t0 = time.perf_counter()

@@ -15,7 +15,8 @@ import pytest
 
 from scatterkit import curvature as cv
 from scatterkit.heightmap import HeightMap
-from scatterkit.lobe import _frame, _obliquity_factor, evaluate
+from scatterkit.lobe import evaluate
+from scatterkit.lobe.grid import _frame, _obliquity_factor
 from scatterkit.response import FrequencyResponse
 
 AL = complex(0.958, 6.69) ** 2
@@ -250,7 +251,7 @@ def test_direct_coherent_sum_of_a_complex_window_with_missing_points():
     """With missing points the curved window is not even, its autocorrelation is Hermitian
     (not real): the direct lag sum must keep Im(A_w) sin(G.d) to give |F{w e^{i phi}}|^2 (37 %
     off without it here)."""
-    from scatterkit.lobe import _coherent_direct
+    from scatterkit.lobe.sums import _coherent_direct
 
     hm = _surface()
     h = hm.heights_m.copy()

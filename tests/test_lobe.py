@@ -17,7 +17,8 @@ import scatterkit
 from scatterkit import synth
 from scatterkit.errors import SamplingWarning, ScatterkitValueError
 from scatterkit.heightmap import HeightMap
-from scatterkit.lobe import _obliquity_factor, direction_grid, evaluate
+from scatterkit.lobe import direction_grid, evaluate
+from scatterkit.lobe.grid import _obliquity_factor
 from scatterkit.polarization import church_q, fresnel_reflectance, obliquity_c, q_bar
 from scatterkit.response import FrequencyResponse
 from scatterkit.source import NaturalSource

@@ -19,7 +19,8 @@ import scatterkit
 from scatterkit import synth, treatment
 from scatterkit.errors import SamplingWarning, ScatterkitValueError
 from scatterkit.heightmap import HeightMap, window_2d
-from scatterkit.lobe import _frame, _obliquity_factor, evaluate
+from scatterkit.lobe import evaluate
+from scatterkit.lobe.grid import _frame, _obliquity_factor
 from scatterkit.polarization import (
     azimuthal_correlation,
     fresnel_reflectance,

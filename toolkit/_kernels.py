@@ -338,7 +338,7 @@ def interpolate_pair(grid: np.ndarray, pos_y: np.ndarray, pos_x: np.ndarray, use
         _interp_pair_numba(np.ascontiguousarray(grid, dtype=float), pos_y, pos_x, bool(use_log),
                            v6, v4, fallback)
         return v6, v4, fallback
-    from .lobe import _interpolate  # pragma: no cover
+    from .lobe.interpolation import _interpolate  # pragma: no cover
 
     if use_log:  # pragma: no cover
         tiny = np.finfo(float).tiny

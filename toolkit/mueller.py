@@ -165,7 +165,7 @@ def outgoing_angles(theta_i_rad: float, phi_i_rad: float, ex: Any, ey: Any
                     ) -> tuple[np.ndarray, np.ndarray]:
     """(theta_o, phi_o) in rad of map-frame direction cosines, :math:`\\phi_o` from the forward
     azimuth :math:`\\hat u = -(\\cos\\phi_i, \\sin\\phi_i)` toward :math:`\\hat v = \\hat z
-    \\times\\hat u` (as :func:`scatterkit.lobe._obliquity_factor`)."""
+    \\times\\hat u` (as :func:`scatterkit.lobe.grid._obliquity_factor`)."""
     del theta_i_rad  # the frame depends on the azimuth only (physics.md 1.3)
     ex = np.asarray(ex, dtype=float)
     ey = np.asarray(ey, dtype=float)

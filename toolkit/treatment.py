@@ -255,7 +255,7 @@ def outgoing_angles(ex: Any, ey: Any, u_hat: Any, v_hat: Any) -> tuple[np.ndarra
         Direction cosines in the map frame.
     u_hat, v_hat : (2,) array_like of float
         Forward (away from the source) and transverse unit vectors of the plane of incidence
-        in the map frame (:func:`scatterkit.lobe._frame`).
+        in the map frame (:func:`scatterkit.lobe.grid._frame`).
 
     Returns
     -------

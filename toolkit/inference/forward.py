@@ -73,14 +73,10 @@ MAX_PROFILE_BYTES = 3e9
 
 
 def _lobe_helpers() -> tuple[Any, Any, Any]:
-    """The engine's frame, Lagrange weights and obliquity factor (public names if present)."""
-    from scatterkit import lobe
+    """The engine's frame, Lagrange weights and obliquity factor (:mod:`scatterkit.lobe`)."""
+    from scatterkit.lobe import frame, lagrange4, obliquity_factor
 
-    def get(public: str, private: str) -> Any:
-        return getattr(lobe, public, None) or getattr(lobe, private)
-
-    return (get("frame", "_frame"), get("lagrange4", "_lagrange4"),
-            get("obliquity_factor", "_obliquity_factor"))
+    return frame, lagrange4, obliquity_factor
 
 
 def _support(resp: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
