@@ -297,3 +297,22 @@ def test_compensation_at_its_bound_is_counted_and_the_tangent_plane_treatment_ta
     # without the energy rule nothing is swapped: the bridge as it is
     raw = evaluate(resp, polarization="auto", **{**kw, "normalise_energy": False})
     assert "treatment_fallback" not in raw.diagnostics
+
+
+def test_a_patch_a_few_points_across_takes_the_default_treatment():
+    """The shipped 4 x 7 SDF excerpt under the Hann window has no weighted point whose four
+    neighbours are weighted (the window is zero on the border): the shadowing table takes the
+    weighted points' own gradients instead of refusing, and the lobe has the tangent-plane
+    limit's energy bound (albedo <= 1)."""
+    from _corpus import SHIPPED
+
+    hm = scatterkit.read(SHIPPED / "sdf1.sdf")
+    w = window_2d(hm.shape, "hann")
+    sh = treatment.SurfaceShadowing(hm.heights_m, w, hm.pitch_x_m, hm.pitch_y_m)
+    assert sh.samples == int(np.count_nonzero(w > 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = scatterkit.brdf(hm, NaturalSource(5e-3, 0.3, theta_i_rad=0.5),
+                             wavelengths=[500e-9, 600e-9], resolution=8)
+    assert ds.attrs["polarization_treatment"] == "auto"
+    assert np.all(ds.albedo.values <= 1.0 + 1e-9)

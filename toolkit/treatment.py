@@ -354,7 +354,12 @@ class SurfaceShadowing:
         inner[:, :-1] &= ok[:, 1:]
         idx = np.flatnonzero(inner)
         if idx.size == 0:
-            raise ScatterkitValueError("shadowing: no measured point with measured neighbours")
+            # a patch a few points across whose window leaves no weighted point with weighted
+            # neighbours (a Hann window is zero on the border): the weighted points' own
+            # gradients (one-sided at the border, from the window's zero-weight neighbours)
+            idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            raise ScatterkitValueError("shadowing: no point with non-zero weight")
         if idx.size > max_samples:
             idx = np.sort(np.random.default_rng(0).choice(idx, max_samples, replace=False))
         sx, sy, sw = gx.ravel()[idx], gy.ravel()[idx], (w * w).ravel()[idx]
