@@ -121,7 +121,7 @@ def test_m00_matches_scatmech_absolute_brdf_over_realisations():
     for seed in range(n_real):
         hm = synth.gaussian_random_surface((128, 128), 0.125e-6, SIGMA, ELL, seed=seed)
         ds = _lobe(hm, th, ratio=0.15, wavelengths=[LAM], directions=(ex, ey),
-                   polarimetric=True)
+                   polarimetric=True, polarization="church")  # Rayleigh-Rice's own factor
         rms = float(ds.attrs["height_rms_m"])
         m = ds.mueller.values[0]
         ratio = m[:, 0, 0] / (ref[:, 0, 0] * (rms / SIGMA) ** 2)

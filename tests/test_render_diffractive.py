@@ -43,8 +43,13 @@ H = 2.0 / RES
 def _make_table(hm, path, thetas_deg, ratios):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SamplingWarning)
+        # Church's treatment: the delta split books the coherent peak at the table's
+        # albedo_specular, which is the lobe's coherent energy only where nothing rescales the
+        # lobe; the "auto" treatment's energy compensation scales the whole non-first-order
+        # part, the coherent peak included, by nu (0.1-1 % from 1 here) and albedo_specular
+        # is not (a known limit, docs/regime-map.md 2b)
         tables.brdf_table(hm, path, theta_i_rad=np.radians(thetas_deg), source_ratio=ratios,
-                          wavelengths=WL, resolution=RES, workers=0)
+                          wavelengths=WL, resolution=RES, workers=0, polarization="church")
     return path
 
 
