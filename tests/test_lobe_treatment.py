@@ -272,8 +272,10 @@ def test_flat_mirror_keeps_the_fresnel_reflectance_with_the_default_treatment():
     r = float(fresnel_reflectance(math.radians(40), eps))
     assert float(ds.white_albedo[0]) == pytest.approx(1.0007, abs=3e-4)
     assert float(ds.albedo[0]) / r == pytest.approx(1.0, abs=2e-4)
+    # compensated per incident state (s, p): each state's conductor lobe has about the same
+    # source-image excess (7e-4), so the factor is 1 / white to a fraction of that excess
     assert float(ds.energy_compensation[0]) == pytest.approx(1.0 / float(ds.white_albedo[0]),
-                                                             rel=1e-9)
+                                                             rel=1e-4)
 
 
 def test_compensation_at_its_bound_is_counted_and_the_tangent_plane_treatment_takes_over():
@@ -297,3 +299,47 @@ def test_compensation_at_its_bound_is_counted_and_the_tangent_plane_treatment_ta
     # without the energy rule nothing is swapped: the bridge as it is
     raw = evaluate(resp, polarization="auto", **{**kw, "normalise_energy": False})
     assert "treatment_fallback" not in raw.diagnostics
+
+
+def test_auto_compensates_s_and_p_light_separately_near_grazing_incidence():
+    """Rough Gaussian patch (rms slope 0.3) at 80 deg: Church's factor for p light of a
+    perfect conductor grows like 1/cos(theta_i) and carries the conductor's excess, so the
+    "auto" compensation is made per incident state, as flatland's (nu_p < nu_s). The conductor
+    keeps its energy; aluminium, whose p reflectance does not grow so, loses less than with
+    one natural-light factor, and lands within 4 % of the exact flatland albedos of rough
+    aluminium at 75-85 deg (0.85-0.88, docs/regime-map.md 2b)."""
+    hm = synth.gaussian_random_surface((128, 128), 0.1e-6, 0.15e-6, 0.7e-6, seed=2)
+    resp = _response(hm, 80)
+    ex, ey = _hemisphere(16)
+    # the state factors average to the natural-light ones (both models, both materials)
+    from scatterkit.lobe.treatments import _Treatment
+
+    _, u_hat, v_hat = _frame(resp.theta_i_rad, resp.phi_i_rad)
+    for model in ("rr", "paper"):
+        treat = _Treatment(resp, "auto", model, u_hat, v_hat)
+        for eps in (EPS_AL, PEC_EPS):
+            nat, states = treat.factors(ex, ey, eps), treat.state_factors(ex, ey, eps)
+            for a, b in zip(nat, states, strict=True):
+                np.testing.assert_allclose(b.mean(axis=0), a, rtol=1e-12, atol=0)
+    kw = {"source_ratio": 1e-4, "wavelengths_m": [0.55e-6], "directions": (ex, ey),
+          "polarization": "auto"}
+    pec = evaluate(resp, eps=PEC_EPS, normalise_energy=True, **kw)
+    d = pec.diagnostics
+    assert not bool(d["energy_compensation_clipped"][0])
+    assert float(pec.albedo[0]) == pytest.approx(1.0, abs=1e-9)
+    assert float(d["energy_compensation_nu_p"][0]) < float(d["energy_compensation_nu_s"][0])
+    al = evaluate(resp, eps=EPS_AL, normalise_energy=True, **kw)
+    raw = evaluate(resp, eps=EPS_AL, normalise_energy=False, **kw)
+    kirch = evaluate(resp, eps=EPS_AL, normalise_energy=True,
+                     **{**kw, "polarization": "kirchhoff"})
+    # what one natural-light factor nu = (1 - A1) / E (the conductor's, inside its bounds)
+    # would have given: the rest of the raw albedo times nu
+    a1 = float(al.diagnostics["first_order_albedo"][0])
+    single = a1 + float(al.diagnostics["energy_compensation_nu"][0]) * (float(raw.albedo[0])
+                                                                        - a1)
+    per_state = float(al.albedo[0])
+    assert single < per_state <= 1.0
+    assert abs(per_state - float(kirch.albedo[0])) < abs(single - float(kirch.albedo[0]))
+    assert 0.85 * (1 - 0.04) < per_state < 0.88 * (1 + 0.04)
+    share = al.diagnostics["kirchhoff_share"]
+    assert np.all((share >= 0) & (share <= 1)) and float(share.max()) > 0.1

@@ -16,7 +16,7 @@ from ..treatment import check_treatment
 from .exact import _evaluate_exact
 from .grid import MODELS, REFINE_BELOW_BINS, Lobe
 from .levels import _evaluate_levels
-from .treatments import _compensate, _kirchhoff_share
+from .treatments import _compensate
 
 #: Evaluation methods of the lobe (see the module docstring).
 BRDF_METHODS = {"levels": _evaluate_levels, "exact": _evaluate_exact}
@@ -158,14 +158,11 @@ def evaluate(
         albedo = albedo / scale
         spec = spec / scale  # the coherent part of the lobe is scaled with it
     else:  # issue 15: the flatland engine's compensation of the non-first-order part
-        raw = values
-        values, albedo, spec, comp = _compensate(extras, values, albedo, spec,
-                                                 normalise_energy)
+        values, albedo, spec, comp = _compensate(response, polarization, model, extras, values,
+                                                 albedo, spec, normalise_energy, wl, ex, ey,
+                                                 eps_arr)
         scale = comp.pop("energy_normalisation")
         counts.update(comp)
-        counts["kirchhoff_share"] = _kirchhoff_share(
-            response, polarization, model, raw, extras, comp["energy_compensation"], wl, ex,
-            ey, eps_arr)
     counts.update(white_albedo=white, facet_albedo=facet, energy_normalisation=scale,
                   energy_normalised_wavelengths=int(np.sum(scale > 1.0)),
                   polarization_treatment=polarization)

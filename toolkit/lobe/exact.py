@@ -232,7 +232,7 @@ def _evaluate_exact(
             rel_error[il, ip] = noise / s_val if s_val > 0 else np.inf
         if progress is not None:
             progress()
-    parts = np.zeros((4, wavelengths_m.size))
+    parts = np.zeros((treat.n_parts(), wavelengths_m.size))
     albedo, reason, white, facet = _exact_albedo(resp, ratio=ratio, wavelengths_m=wavelengths_m,
                                                  eps=eps, kernel=kernel, model=model,
                                                  treat=treat, parts=parts)

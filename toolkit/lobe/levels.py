@@ -122,7 +122,7 @@ def _evaluate_levels(
     # polarisation treatment (issue 15): "church" keeps the code below as it is
     treat = _Treatment(resp, polarization, model, u_hat, v_hat)
     first_part = None if polarization == "church" else np.full((n_wl, n_pts), np.nan)
-    parts = np.zeros((4, n_wl))
+    parts = np.zeros((treat.n_parts(), n_wl))
     for il, lam in enumerate(wavelengths_m):
         k = 2 * math.pi / lam
         rows = _disk_box(my, dfy, lam, omega_t[1], guard)

@@ -60,6 +60,37 @@ class _Treatment:
             self.theta_i, self.phi_i, ex, ey)
         return church, kirch
 
+    def state_factors(self, ex: np.ndarray, ey: np.ndarray, eps: complex
+                      ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Church's and the Kirchhoff factor (times G) for s and for p incident light, each
+        (2, n_directions) (rows s, p; None for "church"): the columns of the Jones matrices
+        summed over both outgoing states, :math:`C(|q_{ss}|^2+|q_{sp}|^2)` and
+        :math:`C(|q_{ps}|^2+|q_{pp}|^2)` (:func:`scatterkit.polarization.church_q`, [out, in]),
+        and :math:`K` times the same sums of :func:`scatterkit.polarization.kirchhoff_jones`.
+        Their mean is :meth:`factors` (natural light)."""
+        from ..polarization import church_q, far_field_h, kirchhoff_jones, obliquity_c
+
+        theta_o, phi_o = outgoing_angles(ex, ey, self.u_hat, self.v_hat)
+        q = church_q(self.theta_i, theta_o, phi_o, eps)
+        if self.model == "rr":
+            church = obliquity_c(self.theta_i, theta_o)[..., None] * np.sum(np.abs(q) ** 2,
+                                                                             axis=-2)
+        else:  # the paper-literal HQ form of _obliquity_factor, per incident column
+            ez = np.cos(theta_o)
+            hq = far_field_h(self.theta_i, theta_o, phi_o) @ q
+            church = np.sum(np.abs(hq) ** 2, axis=-2) / (
+                math.cos(self.theta_i) * np.maximum(ez, 1e-300))[..., None]
+        church = np.moveaxis(church, -1, 0)
+        if self.shadowing is None:
+            return church, None
+        from ..polarization import kirchhoff_geometric_factor
+
+        jones = kirchhoff_jones(self.theta_i, theta_o, phi_o, eps)
+        kgeo = kirchhoff_geometric_factor(self.theta_i, theta_o, phi_o) * self.shadowing.factor(
+            self.theta_i, self.phi_i, ex, ey)
+        kirch = np.moveaxis(kgeo[..., None] * np.sum(np.abs(jones) ** 2, axis=-2), -1, 0)
+        return church, kirch
+
     def first(self, sh: np.ndarray | None, gamma: np.ndarray) -> np.ndarray | None:
         """:math:`I_1` from the smoothed height spectrum :math:`S_h` (m^6), m^4."""
         return None if sh is None else first_order_weight(gamma, self.sigma) * sh
@@ -94,14 +125,30 @@ class _Treatment:
     def albedo_parts(self, one: Any, rest: np.ndarray, gamma: np.ndarray, ex: np.ndarray,
                      ey: np.ndarray, eps: complex) -> np.ndarray:
         """Sums of the factors times the two parts: first-order (material, conductor), rest
-        (conductor, material), unnormalised (multiply by df_x df_y / A_w)."""
+        (conductor, material), unnormalised (multiply by df_x df_y / A_w): 4 values for natural
+        light, and for ``"auto"`` 4 more for s and 4 for p incident light (same order; the
+        per-state energy compensation, :func:`_compensate`)."""
         wk = self.weight(gamma)
         sums = []
         for e in (eps, PEC_EPS):
             church, kirch = self.factors(ex, ey, e)
             mix = (1.0 - wk) * church + wk * kirch
             sums.append((float(np.sum(church * one)), float(np.sum(mix * rest))))
-        return np.array([sums[0][0], sums[1][0], sums[1][1], sums[0][1]])
+        out = [sums[0][0], sums[1][0], sums[1][1], sums[0][1]]
+        if self.name == "auto":
+            per = []
+            for e in (eps, PEC_EPS):
+                church, kirch = self.state_factors(ex, ey, e)
+                mix = (1.0 - wk) * church + wk * kirch
+                per.append((np.sum(church * one, axis=-1), np.sum(mix * rest, axis=-1)))
+            for j in range(2):
+                out += [float(per[0][0][j]), float(per[1][0][j]), float(per[1][1][j]),
+                        float(per[0][1][j])]
+        return np.array(out)
+
+    def n_parts(self) -> int:
+        """Length of :meth:`albedo_parts`."""
+        return 12 if self.name == "auto" else 4
 
 
 def _lag_sum_at(resp: FrequencyResponse, acorr: np.ndarray, mu: np.ndarray | None,
@@ -159,66 +206,136 @@ def _first_order_autocorrelation(resp: FrequencyResponse, hbar: float) -> np.nda
     return resp._cache[key]
 
 
-def _kirchhoff_share(resp: FrequencyResponse, polarization: str, model: str, raw: np.ndarray,
-                     extras: dict, factor: np.ndarray, wl: np.ndarray, ex: np.ndarray,
-                     ey: np.ndarray, eps: np.ndarray) -> np.ndarray:
-    """Fraction of each value carried by the tangent-plane term, (n_wavelengths, n_directions).
+def _state_rest(resp: FrequencyResponse, polarization: str, model: str, raw: np.ndarray,
+                first: np.ndarray, factors: np.ndarray, wl: np.ndarray, ex: np.ndarray,
+                ey: np.ndarray, eps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The compensated rest of an ``"auto"`` lobe and its tangent-plane share, per state.
 
-    With ``"auto"`` a value is :math:`F_C\\min(I_1,S)+\\nu[(1-w_K)F_C+w_KF_KG]\\max(S-I_1,0)`
-    (``raw`` holds it with :math:`\\nu=1`, ``extras["first_part"]`` its first term); the share
-    is :math:`\\nu w_KF_KG\\max(S-I_1,0)` over the value, the weight the polarimetric output
-    (:mod:`scatterkit.mueller`) gives the Kirchhoff Mueller factor. 1 for ``"kirchhoff"``.
-    A whole-lobe normalisation scales both and leaves it unchanged.
+    The rest of a value is :math:`\\tfrac12(M_s+M_p)X` with :math:`X=\\max(S-I_1,0)` and
+    :math:`M_{s,p}=(1-w_K)F_{C,s,p}+w_KF_{K,s,p}G` the mix for s and p incident light
+    (:meth:`_Treatment.state_factors`); compensated per state (``factors`` (2, n_wl): s, p)
+    it becomes :math:`\\tfrac12(\\nu_sM_s+\\nu_pM_p)X`, i.e. ``raw - first`` times
+    :math:`(\\nu_sM_s+\\nu_pM_p)/(M_s+M_p)`, of which :math:`\\tfrac12w_KG(\\nu_sF_{K,s}+
+    \\nu_pF_{K,p})X` is the tangent-plane part. One wavelength at a time (memory of two
+    (n_directions,) factor pairs).
+
+    Returns
+    -------
+    rest, kirchhoff_rest : (n_wavelengths, n_directions) ndarray
+        The compensated rest (units of ``raw``) and its tangent-plane part.
     """
-    if polarization == "kirchhoff":
-        return np.ones_like(raw)
     _, u_hat, v_hat = _frame(resp.theta_i_rad, resp.phi_i_rad)
     treat = _Treatment(resp, polarization, model, u_hat, v_hat)
     cos_o = np.sqrt(np.clip(1.0 - ex * ex - ey * ey, 0.0, None))
-    first = np.nan_to_num(np.asarray(extras["first_part"], dtype=float), nan=0.0)
-    share = np.zeros_like(raw)
+    rest = np.clip(raw - first, 0.0, None)
+    out, kout = np.empty_like(rest), np.empty_like(rest)
     for il in range(wl.size):
-        church, kirch = treat.factors(ex, ey, complex(eps[il]))
+        church, kirch = treat.state_factors(ex, ey, complex(eps[il]))
         gamma = 2.0 * math.pi / wl[il] * (math.cos(resp.theta_i_rad) + cos_o)
         wk = treat.weight(gamma)
         mix = (1.0 - wk) * church + wk * kirch
-        rest = factor[il] * np.clip(raw[il] - first[il], 0.0, None)
-        value = first[il] + rest
+        f = factors[:, il][:, None]
+        tot = mix[0] + mix[1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(mix > 0, wk * kirch / mix, 0.0)
-            share[il] = np.where(value > 0, rest * frac / value, 0.0)
+            fdir = np.where(tot > 0, np.sum(f * mix, axis=0) / tot, 0.5 * (f[0] + f[1]))
+            kdir = np.where(tot > 0, wk * np.sum(f * kirch, axis=0) / tot, 0.0)
+        out[il] = rest[il] * fdir
+        kout[il] = rest[il] * kdir
+    return out, kout
+
+
+def _kirchhoff_share(polarization: str, first: np.ndarray, rest: np.ndarray,
+                     kirchhoff_rest: np.ndarray) -> np.ndarray:
+    """Fraction of each value carried by the tangent-plane term, (n_wavelengths, n_directions).
+
+    With ``"auto"`` a value is the first-order part :math:`F_C\\min(I_1,S)` plus the
+    compensated rest (:func:`_state_rest`); the share is the rest's tangent-plane part over the
+    value, the weight the polarimetric output (:mod:`scatterkit.mueller`) gives the Kirchhoff
+    Mueller factor. 1 for ``"kirchhoff"``. A whole-lobe normalisation scales both and leaves
+    it unchanged.
+    """
+    if polarization == "kirchhoff":
+        return np.ones_like(rest)
+    value = first + rest
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(value > 0, kirchhoff_rest / value, 0.0)
     return np.clip(np.nan_to_num(share, nan=0.0), 0.0, 1.0)
 
 
-def _compensate(extras: dict, values: np.ndarray, albedo: np.ndarray, spec: np.ndarray,
-                enabled: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+def _compensate(resp: FrequencyResponse, polarization: str, model: str, extras: dict,
+                values: np.ndarray, albedo: np.ndarray, spec: np.ndarray, enabled: bool,
+                wl: np.ndarray, ex: np.ndarray, ey: np.ndarray, eps: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """Energy compensation of a non-Church lobe (:func:`scatterkit.treatment.
     energy_compensation`): the first-order part as it is, the rest times the factor.
 
+    ``"kirchhoff"`` has one factor per wavelength for natural light. ``"auto"`` is compensated
+    per incident polarisation state, as flatland compensates s and p light: the factors
+    :math:`\\nu_s,\\nu_p` from the s and p parts of the albedos (:meth:`_Treatment.albedo_parts`)
+    and the rest of each value split by state (:func:`_state_rest`). Near grazing incidence
+    Church's factor for p light grows like 1/cos(theta_i) for a conductor and carries the
+    natural-light excess; one natural-light factor took it out of both states (docs/regime-map.md
+    2b). ``energy_compensation`` is the factor the rest's albedo got (natural light),
+    ``energy_compensation_nu`` the conductor's (:math:`(1-A_1)/E` inside the clip range), with
+    the per-state ``energy_compensation_nu_s``/``_p``; ``energy_compensation_clipped`` marks a
+    wavelength where either state reached the bound.
+
     Where the factor's clip range leaves the perfect conductor's lobe above 1 (its first-order
     part alone, Church's factor, carries nearly all the energy or more: rough surfaces near
-    grazing incidence, where that factor for p light grows like 1/cos(theta_i)), the whole lobe
-    is divided by what remains (``energy_normalisation``, counted and warned as the white
-    furnace of Church's treatment is).
+    grazing incidence), the whole lobe is divided by what remains (``energy_normalisation``,
+    counted and warned as the white furnace of Church's treatment is).
+
+    Returns the values, albedo and specular albedo, and the diagnostics (``kirchhoff_share``
+    among them).
     """
     from ..treatment import COMPENSATION_RANGE, energy_compensation
 
-    parts = extras["albedo_parts"]
-    comp = energy_compensation(parts[1], parts[2], parts[3])
-    factor = comp["factor"] if enabled else np.ones(albedo.size)
-    first = np.nan_to_num(extras["first_part"], nan=0.0)
-    values = first + factor[:, None] * (values - first)
+    parts = np.asarray(extras["albedo_parts"], dtype=float)
+    first = np.nan_to_num(np.asarray(extras["first_part"], dtype=float), nan=0.0)
+    n_wl = albedo.size
+    if polarization == "auto":
+        comps = [energy_compensation(parts[4 * j + 1], parts[4 * j + 2], parts[4 * j + 3])
+                 for j in (1, 2)]
+        fac = (np.stack([c["factor"] for c in comps]) if enabled else np.ones((2, n_wl)))
+        rest, krest = _state_rest(resp, polarization, model, values, first, fac, wl, ex, ey,
+                                  eps)
+        mat = parts[[7, 11]]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            factor = np.where(np.sum(mat, axis=0) > 0,
+                              np.sum(fac * mat, axis=0) / np.sum(mat, axis=0),
+                              0.5 * (fac[0] + fac[1]))
+            nu_s, nu_p = comps[0]["nu"], comps[1]["nu"]
+            nu = (0.5 * (nu_s * parts[6] + nu_p * parts[10])) / parts[2]
+        fin = [np.where(np.isfinite(c["nu"]), fac[j], 1.0) for j, c in enumerate(comps)]
+        white_after = 0.5 * (parts[5] + fin[0] * parts[6] + parts[9] + fin[1] * parts[10])
+        clipped = np.zeros(n_wl, dtype=bool)
+        for c in comps:
+            clipped |= enabled & np.isfinite(c["nu"]) & ((c["nu"] <= COMPENSATION_RANGE[0])
+                                                         | (c["nu"] >= COMPENSATION_RANGE[1]))
+        states = {"energy_compensation_nu_s": nu_s, "energy_compensation_nu_p": nu_p}
+        mean_reflectance = np.where(parts[2] > 0, parts[3] / np.where(parts[2] > 0, parts[2],
+                                                                      1.0), np.nan)
+    else:
+        comp = energy_compensation(parts[1], parts[2], parts[3])
+        factor = comp["factor"] if enabled else np.ones(n_wl)
+        rest = factor[:, None] * np.clip(values - first, 0.0, None)
+        krest = rest
+        nu = comp["nu"]
+        white_after = parts[1] + np.where(np.isfinite(nu), factor, 1.0) * parts[2]
+        clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
+                                               | (nu >= COMPENSATION_RANGE[1]))
+        states, mean_reflectance = {}, comp["mean_reflectance"]
+    share = _kirchhoff_share(polarization, first, rest, krest)
+    # the values as before: first + factor (values - first), negative rests kept as they are
+    values = np.where(values - first >= 0, first + rest, values)
     albedo = parts[0] + factor * (albedo - parts[0])
-    white_after = parts[1] + np.where(np.isfinite(comp["nu"]), factor, 1.0) * parts[2]
     # (1e-9: the rounding of a compensated conductor, exactly 1 otherwise)
     scale = np.where(enabled & np.isfinite(white_after) & (white_after > 1.0 + 1e-9),
                      white_after, 1.0)
-    nu = comp["nu"]
-    clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
-                                           | (nu >= COMPENSATION_RANGE[1]))
     # albedo_specular stays the coherent reflectance R |c|^2 (source-independent, as the tables
     # store it), divided only where the whole lobe is
     return values / scale[:, None], albedo / scale, spec / scale, {
         "energy_compensation": factor, "energy_compensation_nu": nu,
         "energy_compensation_clipped": clipped, "energy_normalisation": scale,
-        "mean_reflectance": comp["mean_reflectance"], "first_order_albedo": parts[0]}
+        "mean_reflectance": mean_reflectance, "first_order_albedo": parts[0],
+        "kirchhoff_share": share, **states}
