@@ -4,7 +4,8 @@ Issue 15: the "auto" energy compensation per incident polarisation state. Gaussi
 0.15 um, l 0.7 um, 128 x 128 at 0.1 um (seed 2, the surface of tests/test_lobe_treatment.py),
 550 nm, rho/s 1e-4, 16 x 16 directions, ``scatterkit.lobe.evaluate(normalise_energy=True)``;
 and one smooth patch (sigma 4 nm, l 0.25 um, 30 deg). Usage: ``python
-benchmarks/treatment_states.py`` (about a minute on one core).
+benchmarks/treatment_states.py [THETA_DEG ...]`` (default 60 75 80 85; about 20 s on one
+core).
 """
 
 from __future__ import annotations
@@ -56,12 +57,12 @@ def _row(hm, theta_deg):
     return out
 
 
-def main():
+def main(angles=(60.0, 75.0, 80.0, 85.0)):
     print(f"cpus {os.cpu_count()}, load {os.getloadavg()}")
     print("| theta_i | material | auto | auto nu | auto nu_s / nu_p | kirchhoff |")
     print("|---|---|---|---|---|---|")
     rough = synth.gaussian_random_surface((128, 128), 0.1e-6, 0.15e-6, 0.7e-6, seed=2)
-    for th in (60.0, 75.0, 80.0, 85.0):
+    for th in angles:
         print("\n".join(_row(rough, th)), flush=True)
     smooth = synth.gaussian_random_surface((128, 128), 0.05e-6, 4e-9, 0.25e-6, seed=3)
     print("smooth (sigma 4 nm, l 0.25 um):")
@@ -69,4 +70,6 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(tuple(float(a) for a in sys.argv[1:]) or (60.0, 75.0, 80.0, 85.0))

@@ -177,7 +177,9 @@ def evaluate(
         # (Church's first-order factor alone carries about all the energy a conductor has, or
         # more: rough metals near grazing incidence, where its p factor grows like
         # 1/cos theta_i); those wavelengths take the tangent-plane treatment instead, whose
-        # energy is right there (docs/regime-map.md 2b), counted and warned
+        # energy is right there (docs/regime-map.md 2b), counted and warned; "auto" is
+        # compensated per incident state and falls back where either state's factor is at
+        # its bound (its energy_compensation_nu_s/_p stay those of "auto", saying which)
         sel = np.flatnonzero(np.broadcast_to(clipped, wl.shape))
         alt = evaluate(response, source_ratio=ratio, wavelengths_m=wl[sel],
                        directions=(ex, ey), eps=eps_arr[sel], kernel=kernel, model=model,
