@@ -222,12 +222,13 @@ def _state_rest(resp: FrequencyResponse, polarization: str, model: str, raw: np.
     Returns
     -------
     rest, kirchhoff_rest : (n_wavelengths, n_directions) ndarray
-        The compensated rest (units of ``raw``) and its tangent-plane part.
+        The compensated ``raw - first`` (units of ``raw``) and the tangent-plane part of its
+        positive part.
     """
     _, u_hat, v_hat = _frame(resp.theta_i_rad, resp.phi_i_rad)
     treat = _Treatment(resp, polarization, model, u_hat, v_hat)
     cos_o = np.sqrt(np.clip(1.0 - ex * ex - ey * ey, 0.0, None))
-    rest = np.clip(raw - first, 0.0, None)
+    rest = raw - first
     out, kout = np.empty_like(rest), np.empty_like(rest)
     for il in range(wl.size):
         church, kirch = treat.state_factors(ex, ey, complex(eps[il]))
@@ -240,7 +241,7 @@ def _state_rest(resp: FrequencyResponse, polarization: str, model: str, raw: np.
             fdir = np.where(tot > 0, np.sum(f * mix, axis=0) / tot, 0.5 * (f[0] + f[1]))
             kdir = np.where(tot > 0, wk * np.sum(f * kirch, axis=0) / tot, 0.0)
         out[il] = rest[il] * fdir
-        kout[il] = rest[il] * kdir
+        kout[il] = np.clip(rest[il], 0.0, None) * kdir
     return out, kout
 
 
@@ -256,7 +257,7 @@ def _kirchhoff_share(polarization: str, first: np.ndarray, rest: np.ndarray,
     """
     if polarization == "kirchhoff":
         return np.ones_like(rest)
-    value = first + rest
+    value = first + np.clip(rest, 0.0, None)
     with np.errstate(divide="ignore", invalid="ignore"):
         share = np.where(value > 0, kirchhoff_rest / value, 0.0)
     return np.clip(np.nan_to_num(share, nan=0.0), 0.0, 1.0)
@@ -318,16 +319,15 @@ def _compensate(resp: FrequencyResponse, polarization: str, model: str, extras: 
     else:
         comp = energy_compensation(parts[1], parts[2], parts[3])
         factor = comp["factor"] if enabled else np.ones(n_wl)
-        rest = factor[:, None] * np.clip(values - first, 0.0, None)
-        krest = rest
+        rest = factor[:, None] * (values - first)
+        krest = np.clip(rest, 0.0, None)
         nu = comp["nu"]
         white_after = parts[1] + np.where(np.isfinite(nu), factor, 1.0) * parts[2]
         clipped = enabled & np.isfinite(nu) & ((nu <= COMPENSATION_RANGE[0])
                                                | (nu >= COMPENSATION_RANGE[1]))
         states, mean_reflectance = {}, comp["mean_reflectance"]
     share = _kirchhoff_share(polarization, first, rest, krest)
-    # the values as before: first + factor (values - first), negative rests kept as they are
-    values = np.where(values - first >= 0, first + rest, values)
+    values = first + rest
     albedo = parts[0] + factor * (albedo - parts[0])
     # (1e-9: the rounding of a compensated conductor, exactly 1 otherwise)
     scale = np.where(enabled & np.isfinite(white_after) & (white_after > 1.0 + 1e-9),
