@@ -90,10 +90,11 @@ _BYTES_PER_MUELLER_DIRECTION = 1600.0
 #: its kept autocorrelation (per FFT point), its smoothed grid and the per-bin parts of the
 #: albedo (per refined box point), the slope samples of the shadowing (per map point), the
 #: factors per direction and the first-order part per direction and wavelength.
-#: The "auto" lobe's kirchhoff_share adds one wavelength's temporaries per direction (the two
-#: factors with the Kirchhoff Jones matrices, gamma, the weights, the parts): 240 bytes
-#: (measured 191 on the 320^2-direction case of tests/test_workload.py, rounded up).
-_TREATMENT_BYTES = {"fft": 16.0, "box": 40.0, "map": 48.0, "direction": 320.0,
+#: The "auto" lobe's kirchhoff_share and its per-state (s, p) compensation add one
+#: wavelength's temporaries per direction (the factors of both states with the Kirchhoff Jones
+#: matrices, gamma, the weights, the parts): 480 bytes (measured 155-169 + 191 on the cases of
+#: tests/test_workload.py, rounded up).
+_TREATMENT_BYTES = {"fft": 16.0, "box": 40.0, "map": 48.0, "direction": 560.0,
                     "direction_wavelength": 16.0}
 #: Bytes the response keeps per level at most (FrequencyResponse.compute's memory limit).
 _RESPONSE_CACHE_LIMIT = 3e9
