@@ -110,7 +110,7 @@ def test_one_frequency_response_per_incidence(surface, tmp_path, monkeypatch):
         return original(cls, hm, **kw)
 
     monkeypatch.setattr(FrequencyResponse, "compute", classmethod(counting))
-    tables._RESPONSES.clear()
+    tables.chunks._RESPONSES.clear()
     _table(surface, tmp_path / "t.nc", source_ratio=[0.0, 0.01, 0.1, 0.5])
     assert sorted(calls) == sorted(THETAS.tolist())  # one per incidence, not per source
 
@@ -217,7 +217,7 @@ def test_failed_sweep_keeps_finished_chunks_and_a_rerun_resumes(surface, referen
 def test_full_disk_gives_a_clear_error_no_corrupt_file_and_resumes(surface, reference,
                                                                    tmp_path, monkeypatch):
     out = tmp_path / "f.nc"
-    original = tables.write_bytes
+    original = tables.chunks.write_bytes
     calls = {"n": 0}
 
     def filling(fh, data):
@@ -226,7 +226,9 @@ def test_full_disk_gives_a_clear_error_no_corrupt_file_and_resumes(surface, refe
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         original(fh, data)
 
-    monkeypatch.setattr(tables, "write_bytes", filling)
+    # the manifest (tables.sweep) and the chunks (tables.chunks) are written through it
+    for mod in (tables.sweep, tables.chunks):
+        monkeypatch.setattr(mod, "write_bytes", filling)
     with pytest.raises(tables.SweepError, match=r"No space left on device.*rerun"):
         _table(surface, out)
     parts = tmp_path / "f.nc.parts"
@@ -234,7 +236,8 @@ def test_full_disk_gives_a_clear_error_no_corrupt_file_and_resumes(surface, refe
     assert not list(parts.glob(".*.tmp")) and not list(tmp_path.glob(".*.tmp"))
     for chunk in parts.glob("chunk_*.npz"):  # what is there is complete
         np.load(chunk)["brdf"]
-    monkeypatch.setattr(tables, "write_bytes", original)
+    for mod in (tables.sweep, tables.chunks):
+        monkeypatch.setattr(mod, "write_bytes", original)
     res = _table(surface, out)
     assert res.skipped == 1 and res.computed == 1
     _same(_load(out).brdf.values, reference.brdf.values)
