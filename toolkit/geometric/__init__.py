@@ -60,34 +60,60 @@ JCGT 3(2). Steinberg, S. and Yan, L.-Q. (2021), Sec. 8.1 (the wave route this on
 from __future__ import annotations
 
 from .dataset import brdf
-from .facets import beckmann_brdf, beckmann_lambda, facet_albedo, facet_brdf, gridded_brdf
+from .facets import (
+    FINE_GRID_MAX,
+    FacetEnergy,
+    beckmann_brdf,
+    beckmann_lambda,
+    facet_albedo,
+    facet_brdf,
+    gridded_brdf,
+)
 from .limits import (
+    ALBEDO_CHUNK,
     COHERENT_FRACTION_LIMIT,
     GEOMETRIC_UPSAMPLING_MIN,
+    KDE_MAX_CELLS,
     LAMBDA_AZIMUTHS,
+    LAMBDA_BINS,
+    LAMBDA_MAX_SAMPLES,
+    LAMBDA_POLAR,
+    QUANTILE_MAX_SAMPLES,
     ROUTE_LIMITS,
     SOURCE_BLUR_LIMIT,
     STEP_MASK_FRACTION,
     WAVE_FFT_BYTES_LIMIT,
 )
-from .routing import route, route_summary
-from .slopes import SlopeDistribution, slope_distribution
+from .routing import heavy_upsampling, masked_steps_plan, rough_and_upsampled, route, route_summary
+from .slopes import SlopeDistribution, facet_slopes, slope_distribution
 
 __all__ = [
+    "ALBEDO_CHUNK",
     "COHERENT_FRACTION_LIMIT",
+    "FINE_GRID_MAX",
     "GEOMETRIC_UPSAMPLING_MIN",
+    "KDE_MAX_CELLS",
     "LAMBDA_AZIMUTHS",
+    "LAMBDA_BINS",
+    "LAMBDA_MAX_SAMPLES",
+    "LAMBDA_POLAR",
+    "QUANTILE_MAX_SAMPLES",
     "ROUTE_LIMITS",
     "SOURCE_BLUR_LIMIT",
     "STEP_MASK_FRACTION",
     "WAVE_FFT_BYTES_LIMIT",
+    "FacetEnergy",
     "SlopeDistribution",
     "beckmann_brdf",
     "beckmann_lambda",
     "brdf",
     "facet_albedo",
     "facet_brdf",
+    "facet_slopes",
     "gridded_brdf",
+    "heavy_upsampling",
+    "masked_steps_plan",
+    "rough_and_upsampled",
     "route",
     "route_summary",
     "slope_distribution",

@@ -67,17 +67,52 @@ ACM Trans. Graph. 40(4). Church, E. L. et al. (1979) for the polarisation factor
 from __future__ import annotations
 
 from .dataset import ERROR_DESCRIPTION, brdf, dataset_layout, lobe_summary
-from .engine import BRDF_METHODS, evaluate, level_pairs
-from .grid import DEFAULT_POLARIZATION, MODELS, Lobe, direction_grid, frame, obliquity_factor
+from .engine import BRDF_METHODS, check_patch_vs_coherence, evaluate, level_pairs
+from .exact import EXACT_ALBEDO_MAX_WORK, EXACT_ALBEDO_TERMS
+from .grid import (
+    DEFAULT_POLARIZATION,
+    ERROR_SAFETY,
+    GRAZING_R2,
+    MODELS,
+    REFINE_BELOW_BINS,
+    Lobe,
+    direction_grid,
+    frame,
+    obliquity_factor,
+)
 from .interpolation import lagrange4
+from .sums import (
+    DIRECT_COHERENT_FRACTION,
+    DIRECT_COHERENT_MIN_WORK,
+    DIRECT_RESIDUAL_FRACTION,
+    DIRECT_RESIDUAL_MIN_WORK,
+    DIRECT_WORK_FRACTION,
+    POINTWISE_COHERENT_MAX_B,
+    POINTWISE_COHERENT_MAX_WORK,
+    RESIDUAL_PHASE_CACHE_BYTES,
+)
 
 __all__ = [
     "BRDF_METHODS",
     "DEFAULT_POLARIZATION",
+    "DIRECT_COHERENT_FRACTION",
+    "DIRECT_COHERENT_MIN_WORK",
+    "DIRECT_RESIDUAL_FRACTION",
+    "DIRECT_RESIDUAL_MIN_WORK",
+    "DIRECT_WORK_FRACTION",
     "ERROR_DESCRIPTION",
+    "ERROR_SAFETY",
+    "EXACT_ALBEDO_MAX_WORK",
+    "EXACT_ALBEDO_TERMS",
+    "GRAZING_R2",
     "MODELS",
+    "POINTWISE_COHERENT_MAX_B",
+    "POINTWISE_COHERENT_MAX_WORK",
+    "REFINE_BELOW_BINS",
+    "RESIDUAL_PHASE_CACHE_BYTES",
     "Lobe",
     "brdf",
+    "check_patch_vs_coherence",
     "dataset_layout",
     "direction_grid",
     "evaluate",

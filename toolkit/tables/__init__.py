@@ -64,10 +64,10 @@ ACM Trans. Graph. 40(4), Sec. 8.1, Eqs. 42-44.
 
 from __future__ import annotations
 
-from .chunks import SurfacePayload, compute_chunk
+from .chunks import SurfacePayload, check_grid, compute_chunk
 from .executors import ExecutorError, make_executor
 from .spec import SweepError, TableSpec, parse_grid
-from .sweep import TableResult, brdf_table
+from .sweep import TableResult, brdf_table, make_spec
 
 __all__ = [
     "ExecutorError",
@@ -76,7 +76,9 @@ __all__ = [
     "TableResult",
     "TableSpec",
     "brdf_table",
+    "check_grid",
     "compute_chunk",
     "make_executor",
+    "make_spec",
     "parse_grid",
 ]
